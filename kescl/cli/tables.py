@@ -162,7 +162,8 @@ def bench(models, azimuths, precision, repeats, render_width, fit_capture, fit_m
     for name in [m.strip() for m in models.split(",") if m.strip()]:
         model = example_model(name)
         if render_width is not None:
-            from kescl.render import SHAPES, bench_render
+            from kescl.bench.render import bench_render
+            from kescl.render import SHAPES
             for shape in SHAPES:
                 click.echo(json.dumps(bench_render(model, name, render_width, shape, precision=precision,
                                                    repeats=repeats)))

@@ -1,0 +1,47 @@
+"""Preview renders of a fabric BRDF: a sphere, a flat swatch or a draped cloth (`kescl render`).
+
+The picture is the direct lighting of one orthographic view:
+
+    L(pixel) = sum over lights of (f(wi, wo) + dye / pi) * max(cos theta_i, 0) * E
+
+with wi, wo the light and view directions in the fabric frame of the surface
+point (x weft, y warp, z normal; ARCHITECTURE.md), E each light's irradiance
+at normal incidence (RGB) and f the model or table being previewed. There are
+no cast shadows and no interreflection: a preview shows the BRDF, not a scene.
+
+World frame: z up. The swatch is the square [-1, 1]^2 in the xy plane with
+its weft along x, so a swatch render of light (theta_i, phi_i) and camera
+(theta_o, phi_o) shows f at exactly those fabric-frame angles. The sphere
+(unit radius) takes the weft as world x projected onto its tangent plane
+(the frame is undefined at the two points n = +-x, on the limb in the default
+view). The drape is a heightfield of soft folds over the same square whose
+weft follows the cloth's x lines, t = normalize(1, 0, dh/dx), so the threads
+and the anisotropic highlight bend with the folds.
+
+Division of work: the host computes the ray hits and tangent frames once
+per image (NumPy, float64); the OpenCL pass (kernels/render.cl) shades them,
+one launch per light, with the model's own kescl_brdf or a table lookup
+(kernels/table_merl.cl). Fabric orientation psi (the weft's angle from the
+geometric tangent) is two kernel arguments, so a turntable reuses the
+geometry. An environment map (lat-long EXR) becomes a set of directional
+lights by median cut.
+"""
+
+from kescl.render.camera import (DEFAULT_FOV_DEG, DEFAULT_VIEW_DEG, MAX_FOV_DEG, SHAPES, _framing,
+                                 direction)
+from kescl.render.device import (RenderResult, Renderer, _view_program, _view_source, render,
+                                 render_layers, turntable)
+from kescl.render.drape import DRAPE_BUMP, DRAPE_FOLDS, _drape_bound, drape_height
+from kescl.render.image import LUMINANCE, auto_exposure, contact_sheet, save_exr, save_png, tone_map
+from kescl.render.lights import (DEFAULT_ENV_LIGHTS, DEFAULT_LIGHT_DEG, Light, environment_lights,
+                                 read_exr_rgb)
+from kescl.render.reference import SurfaceSamples, reference_radiance, surface_samples
+from kescl.render.scene import Scene
+from kescl.render.sources import AnisoTableBRDF, MerlTableBRDF, load_source
+
+__all__ = ["AnisoTableBRDF", "DEFAULT_ENV_LIGHTS", "DEFAULT_FOV_DEG", "DEFAULT_LIGHT_DEG",
+           "DEFAULT_VIEW_DEG", "DRAPE_BUMP", "DRAPE_FOLDS", "LUMINANCE", "Light", "MAX_FOV_DEG",
+           "MerlTableBRDF", "RenderResult", "Renderer", "SHAPES", "Scene", "SurfaceSamples",
+           "auto_exposure", "contact_sheet", "direction", "drape_height", "environment_lights",
+           "load_source", "read_exr_rgb", "reference_radiance", "render", "render_layers",
+           "save_exr", "save_png", "surface_samples", "tone_map", "turntable"]

@@ -1,0 +1,107 @@
+"""What a preview renders: a model, or a table adapted to look like one (MERL, anisotropic, EXR)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from kescl import geometry as geo
+from kescl.errors import KesclError
+
+
+# --- BRDF sources ---------------------------------------------------------------------
+#
+# A table renders through the same shading pass as a model: each table class
+# below duck-types the parts of kescl.models.Model that rendering uses
+# (kernel_file, kernel_headers, pack, reference), its kernel file defines
+# kescl_brdf as the table's own lookup, and reference() is the format's
+# float64 NumPy lookup, so a table can be checked by eye against its model.
+
+class MerlTableBRDF:
+    """A MERL isotropic table: nearest bin by the canonical reader's index maps (kernels/table_merl.cl)."""
+
+    kernel_file = "table_merl.cl"
+    kernel_headers = ("table_angles.h",)
+
+    def __init__(self, table, source: str = "table"):
+        if table.shape != geo.MERL_SHAPE:
+            raise KesclError(f"{source}: rendering reads isotropic tables of the MERL shape "
+                             f"{geo.MERL_SHAPE}, this one is {table.shape}.")
+        self.table = table
+        self.source = source
+        self.name = "merl-table"
+        self._flat = np.where(table.valid[..., None], table.rgb, 0.0).reshape(-1, 3)
+
+    def pack(self) -> np.ndarray:
+        return self._flat.reshape(-1)
+
+    def reference(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """float64 lookup (N, 3) in 1/sr (cells below the horizon read 0)."""
+        th, _, td, pd = geo.dirs_to_half_diff(wi, wo)
+        return self._flat[geo.merl_flat_index(th, td, pd)]
+
+
+class AnisoTableBRDF:
+    """An anisotropic 4D table: MoonRay's piecewise-constant lookup (kernels/table_aniso.cl)."""
+
+    kernel_file = "table_aniso.cl"
+    kernel_headers = ("table_angles.h",)
+    HEADER = 8
+
+    def __init__(self, table, source: str = "table"):
+        self.table = table
+        self.source = source
+        self.name = "aniso-table"
+
+    def pack(self) -> np.ndarray:
+        head = np.zeros(self.HEADER)
+        head[:4] = self.table.shape
+        head[4] = math.pi if self.table.reciprocal else 2.0 * math.pi
+        return np.concatenate([head, np.asarray(self.table.rgb, dtype=np.float64).reshape(-1)])
+
+    def reference(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        from kescl.io.aniso import lookup
+        return lookup(self.table, wi, wo)
+
+
+def _table_source(table, where: str):
+    from kescl.tabulate_aniso import AnisoTable
+
+    return (AnisoTableBRDF if isinstance(table, AnisoTable) else MerlTableBRDF)(table, where)
+
+
+def load_source(source):
+    """A model or a table to render: a Model, a table object, or a path to a model file (.json),
+    an EXR table (.exr), a MERL .binary or an anisotropic table (told apart by their headers)."""
+    from kescl.models import Model
+    from kescl.tabulate import IsoTable
+    from kescl.tabulate_aniso import AnisoTable
+
+    if isinstance(source, (Model, MerlTableBRDF, AnisoTableBRDF)):
+        return source
+    if isinstance(source, (IsoTable, AnisoTable)):
+        return _table_source(source, source.meta.get("path", "table"))
+    path = Path(source)
+    if not path.is_file():
+        raise KesclError(f"{path}: no such model or table file; check the path.")
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        from kescl.models import load_model
+        return load_model(path)
+    if suffix == ".exr":
+        from kescl.io.exr import read_exr_table
+        return _table_source(read_exr_table(path), str(path))
+    from kescl.io.aniso import read_aniso, read_aniso_header
+    from kescl.io.merl import read_merl, read_merl_header
+    try:
+        read_merl_header(path)
+    except KesclError:
+        try:
+            read_aniso_header(path)
+        except KesclError:
+            raise KesclError(f"{path}: neither a model file (.json), an EXR table, a MERL .binary nor "
+                             "an anisotropic table (its header and size match neither).") from None
+        return AnisoTableBRDF(read_aniso(path), str(path))
+    return MerlTableBRDF(read_merl(path), str(path))

@@ -1,13 +1,15 @@
 """Preview renders of a fabric BRDF: a sphere, a flat swatch or a draped cloth (`kescl render`).
 
-The picture is the direct lighting of one orthographic view:
+The picture is the direct lighting of one view, a pinhole camera with a 30
+degree vertical field of view by default (fov 0: orthographic):
 
     L(pixel) = sum over lights of (f(wi, wo) + dye / pi) * max(cos theta_i, 0) * E
 
 with wi, wo the light and view directions in the fabric frame of the surface
-point (x weft, y warp, z normal; ARCHITECTURE.md), E each light's irradiance
-at normal incidence (RGB) and f the model or table being previewed. There are
-no cast shadows and no interreflection: a preview shows the BRDF, not a scene.
+point (x weft, y warp, z normal; docs/architecture.md), E each light's
+irradiance at normal incidence (RGB) and f the model or table being
+previewed. There are no cast shadows and no interreflection: a preview shows
+the BRDF, not a scene.
 
 World frame: z up. The swatch is the square [-1, 1]^2 in the xy plane with
 its weft along x, so a swatch render of light (theta_i, phi_i) and camera
@@ -18,13 +20,27 @@ view). The drape is a heightfield of soft folds over the same square whose
 weft follows the cloth's x lines, t = normalize(1, 0, dh/dx), so the threads
 and the anisotropic highlight bend with the folds.
 
-Division of work: the host computes the ray hits and tangent frames once
-per image (NumPy, float64); the OpenCL pass (kernels/render.cl) shades them,
-one launch per light, with the model's own kescl_brdf or a table lookup
-(kernels/table_merl.cl). Fabric orientation psi (the weft's angle from the
-geometric tangent) is two kernel arguments, so a turntable reuses the
-geometry. An environment map (lat-long EXR) becomes a set of directional
-lights by median cut.
+Division of work, all on the OpenCL device (:class:`Renderer`): the geometry
+pass (geometry_{shape} in kernels/render_view.cl) casts every sub-pixel ray
+and stores the hit and its tangent frame; the shading pass (kernels/render.cl)
+lights them, one launch per light, with the model's own kescl_brdf or a table
+lookup (kernels/table_merl.cl, table_aniso.cl); resolve_pixels averages each
+pixel's samples. The host only tone-maps. Fabric orientation psi (the weft's
+angle from the geometric tangent) is two kernel arguments, so a turntable
+reuses the geometry. An environment map (lat-long EXR) becomes a set of
+directional lights by median cut.
+
+The modules, in the order a render uses them:
+
+- :mod:`~kescl.render.sources`: what is rendered, a model or a table adapted to look like one;
+- :mod:`~kescl.render.camera`: view defaults, framing and the rays of every sample;
+- :mod:`~kescl.render.drape`: the drape's heightfield, shared by both geometry passes;
+- :mod:`~kescl.render.lights`: directional lights and environment maps;
+- :mod:`~kescl.render.scene`: :class:`Scene`, everything but the BRDF;
+- :mod:`~kescl.render.device`: :class:`Renderer` and its buffer pool, :func:`render`, :func:`turntable`;
+- :mod:`~kescl.render.reference`: the float64 NumPy twin of the device passes, for tests and
+  the render benchmark (kescl.bench.render);
+- :mod:`~kescl.render.image`: exposure, tone mapping, PNG and EXR output.
 """
 
 from kescl.render.camera import (DEFAULT_FOV_DEG, DEFAULT_VIEW_DEG, MAX_FOV_DEG, SHAPES, _framing,

@@ -10,8 +10,6 @@ import numpy as np
 from kescl.fileio import atomic_write
 
 
-# --- images -----------------------------------------------------------------------------------
-
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 AUTO_PERCENTILE = 99.5        # auto exposure maps this percentile of covered luminance to white...
 AUTO_MEDIAN = 0.18            # ...unless that lifts the median above mid-grey (a near-uniform image)

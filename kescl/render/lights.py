@@ -18,8 +18,6 @@ DEFAULT_LIGHT_DEG = {"sphere": (55.0, -130.0), "swatch": (45.0, 75.0), "drape": 
 DEFAULT_ENV_LIGHTS = 64
 
 
-# --- lights -------------------------------------------------------------------------------
-
 @dataclass(frozen=True)
 class Light:
     """A directional light: unit world direction toward the light, RGB irradiance at normal incidence."""

@@ -17,7 +17,7 @@ from kescl.render.camera import _drape_march
 from kescl.render.sources import load_source
 
 
-# --- geometry (host, float64) -----------------------------------------------------------
+# --- geometry --------------------------------------------------------------------------------
 
 @dataclass
 class SurfaceSamples:
@@ -205,6 +205,8 @@ def surface_samples(shape: str = "sphere", width: int = 256, height: int | None 
     frame = np.ascontiguousarray(_frame(t, n, d[hit]))
     return SurfaceSamples(shape, width, height, spp, np.nonzero(hit)[0], frame, points)
 
+
+# --- shading --------------------------------------------------------------------------------
 
 def _dye(tint) -> np.ndarray:
     return np.zeros(3) if tint is None else np.broadcast_to(np.asarray(tint, dtype=np.float64), (3,))

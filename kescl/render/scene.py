@@ -14,16 +14,15 @@ from kescl.render.lights import DEFAULT_ENV_LIGHTS, DEFAULT_LIGHT_DEG, Light, en
 from kescl.render.reference import SurfaceSamples, surface_samples
 
 
-# --- shading --------------------------------------------------------------------------------
-
 @dataclass
 class Scene:
     """Everything a preview needs besides the BRDF (angles in radians, directions as world vectors).
 
     shape: sphere, swatch or drape. width, height: pixels (height defaults to
     width). view_dir, light_dir: unit vectors toward the camera and the light
-    (None: theta 40, phi -90 and theta 50, phi -50 degrees). fov: vertical
-    field of view, 0 for an orthographic camera. spp: sub-pixel samples.
+    (None: the camera at DEFAULT_VIEW_DEG, theta 40, phi -90 degrees; the light
+    at DEFAULT_LIGHT_DEG[shape]). fov: vertical field of view in radians
+    (default DEFAULT_FOV_DEG, 30 degrees), 0 for an orthographic camera. spp: sub-pixel samples.
     light_rgb: the light's irradiance at normal incidence (0: environment only).
     env: a lat-long EXR path or (H, W, 3) radiance array, sampled by
     env_lights median-cut lights, times env_scale. orientation: the weft's

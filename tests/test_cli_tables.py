@@ -114,12 +114,32 @@ def test_eval_refuses_bad_csv_with_the_line(tmp_path, satin, body, fragments):
 
 
 def test_bench_prints_json_lines_with_the_required_keys():
-    r = run("bench", "--models", "ggx-aniso", "--azimuths", "8", "--repeats", "1")
+    r = run("bench", "tabulate", "--models", "ggx-aniso", "--azimuths", "8", "--repeats", "1")
     assert r.exit_code == 0, r.output
     line = json.loads(r.output.strip().splitlines()[-1])
     for key in ("name", "cells", "evals_per_s", "reference_evals_per_s", "speedup", "max_rel_err"):
         assert key in line
     assert line["cells"] == 548_108 and line["max_rel_err"] < 1e-5 and line["speedup"] > 1
+
+
+def test_models_lists_every_registered_model_on_one_line():
+    from kescl.models import MODELS
+
+    r = run("models")
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert [line.split()[0] for line in lines] == list(MODELS)
+    for line, cls in zip(lines, MODELS.values()):
+        assert line.endswith(cls.summary) and f"{len(cls.schema)} parameters" in line
+    assert len({line.index(" parameters") for line in lines}) == 1      # one column for every name
+
+
+def test_bench_render_prints_one_line_per_model_and_shape():
+    r = run("bench", "render", "--models", "ggx-aniso", "--width", "32", "--repeats", "1")
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(x) for x in r.output.splitlines()]
+    assert [x["shape"] for x in lines] == ["sphere", "swatch", "drape"]
+    assert all(x["hit_mismatch"] == 0 and x["max_rel_err"] < 1e-3 for x in lines)
 
 
 def test_errors_reach_the_terminal_without_a_traceback(tmp_path):

@@ -1,4 +1,4 @@
-"""`kescl bench --fit`: every optimizer choice and the scipy peer on one capture."""
+"""`kescl bench fit`: every optimizer choice and the scipy peer on one capture."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ pytest.importorskip("pyopencl")
 def test_bench_fit_prints_one_json_line_per_optimizer_and_the_peer(tmp_path):
     spec = tmp_path / "spec.capture"
     write_capture(spec, fabric_capture(SPECULAR_POSES, noise=0.01, seed=3))
-    result = CliRunner().invoke(main, ["bench", "--fit", str(spec), "--fit-models", "ward-aniso"])
+    result = CliRunner().invoke(main, ["bench", "fit", str(spec), "--models", "ward-aniso"])
     assert result.exit_code == 0, result.output
     lines = [json.loads(line) for line in result.stdout.splitlines()]
     fits = [x for x in lines if x["bench"] == "fit"]
@@ -39,7 +39,7 @@ def test_default_fit_reaches_least_squares_loss_3x_sooner_on_a_full_capture(tmp_
     kescl's default ggx-aniso fit reaches (within 1 %) the loss least_squares ends with at least
     3x sooner than least_squares itself reaches it."""
     from kescl.capture import capture_sim
-    from kescl.fit.bench import bench_fit
+    from kescl.bench.fit import bench_fit
     from kescl.fit.free import DEFAULT
 
     cap = capture_sim("full", tmp_path / "full.capture", seed=2)

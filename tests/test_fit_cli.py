@@ -1,4 +1,4 @@
-"""The fit, score and bench --fit commands: seed fit on a virtual-device capture, scores, errors."""
+"""The fit, score and bench fit commands: seed fit on a virtual-device capture, scores, errors."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`kescl bench` (tabulation): OpenCL tabulation against the float64 NumPy reference, in one run.
+"""`kescl bench tabulate`: OpenCL tabulation against the float64 NumPy reference, in one run.
 
 Both sides do the same job, the isotropic MERL table (every above-horizon cell
 that symmetry leaves distinct, averaged over the fabric rotations). The kernel

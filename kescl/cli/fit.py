@@ -69,7 +69,7 @@ def _fit_kwargs(mode, optimizer, loss, rng_seed, starts, smooth, rgb, fix_items,
 
 @main.command()
 @click.argument("captures", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("--model", "model_name", required=True, help="Model to fit (see `kescl info`), e.g. kes.")
+@click.option("--model", "model_name", required=True, help="Model to fit (`kescl models` lists them), e.g. kes.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Model file to write.")
 @click.option("--init", "init_file", type=click.Path(dir_okay=False), default=None,
               help="Start from this model file's parameters (free mode: also the KES curves).")

@@ -1,9 +1,6 @@
-"""Table commands: tabulate, convert, info, eval, bench, demo."""
+"""Table commands: tabulate, convert, info, models, eval."""
 
 from __future__ import annotations
-
-import json
-import sys
 
 import click
 import numpy as np
@@ -112,6 +109,16 @@ def info(files):
         click.echo(describe(f))
 
 
+@main.command("models")
+def models_cmd():
+    """List the models kescl fits and tabulates, one line each (name, parameters, what it is)."""
+    from kescl.models import MODELS
+
+    width = max(map(len, MODELS))
+    for name, cls in MODELS.items():
+        click.echo(f"{name:{width}s}  {len(cls.schema):2d} parameters  {cls.summary}")
+
+
 @main.command("eval")
 @click.argument("model_file", type=click.Path(dir_okay=False))
 @click.option("--csv", "csv_path", required=True, type=click.Path(dir_okay=False, allow_dash=True),
@@ -132,54 +139,3 @@ def eval_cmd(model_file, csv_path, output, precision):
     wi, wo = angles_to_dirs(*np.radians(angles).T) if len(angles) else (np.zeros((0, 3)),) * 2
     f = evaluate(model, wi, wo, precision) if len(angles) else np.zeros((0, 3))
     write_rows(output, header + ["r", "g", "b"], rows, f)
-
-
-@main.command()
-@click.option("--models", default="kes,ggx-aniso", show_default=True,
-              help="Comma-separated example models to time.")
-@click.option("--azimuths", default=DEFAULT_AZIMUTHS, show_default=True, type=int)
-@click.option("--precision", type=click.Choice(["float32", "float64"]), default="float32",
-              show_default=True)
-@click.option("--repeats", default=3, show_default=True, type=int, help="Kernel runs (best kept).")
-@click.option("--render", "render_width", type=int, default=None, is_flag=False, flag_value=512,
-              metavar="[WIDTH]", help="Time `kescl render` instead: one light over a WIDTH x WIDTH view "
-                                      "(512 if bare) of each shape, against the NumPy reference.")
-@click.option("--fit", "fit_capture", default=None, is_flag=False, flag_value="virtual", metavar="[CAPTURE]",
-              help="Time fitting instead: every --optimizer choice and scipy's least_squares on CAPTURE "
-                   "(a virtual reduced full capture if bare), one JSON line each (BENCHMARKS.md).")
-@click.option("--fit-models", default="ggx-aniso", show_default=True, help="With --fit: the models to fit.")
-def bench(models, azimuths, precision, repeats, render_width, fit_capture, fit_models):
-    """Time OpenCL tabulation against the float64 NumPy reference; one JSON line per model."""
-    from kescl.bench import bench_tabulation
-    from kescl.presets import example_model
-
-    if fit_capture is not None:
-        from kescl.fit.bench import bench_fit_command
-        emit = lambda line: (click.echo(json.dumps(line)), sys.stdout.flush())  # noqa: E731
-        bench_fit_command(fit_capture, fit_models, emit)
-        return
-
-    for name in [m.strip() for m in models.split(",") if m.strip()]:
-        model = example_model(name)
-        if render_width is not None:
-            from kescl.bench.render import bench_render
-            from kescl.render import SHAPES
-            for shape in SHAPES:
-                click.echo(json.dumps(bench_render(model, name, render_width, shape, precision=precision,
-                                                   repeats=repeats)))
-                sys.stdout.flush()
-            continue
-        line = bench_tabulation(model, name, precision, azimuths, repeats=repeats)
-        click.echo(json.dumps(line))
-        sys.stdout.flush()
-
-
-
-@main.command()
-@click.argument("out_dir", type=click.Path(file_okay=False))
-def demo(out_dir):
-    """Run the main job end to end on the built-in virtual OGM device; writes into OUT_DIR."""
-    from kescl.demo import run_demo
-
-    written = run_demo(out_dir)
-    click.echo(f"demo done: {len(written)} files in {out_dir}")

@@ -1,4 +1,4 @@
-"""`kescl bench --fit`: run time against error of every optimizer choice, and a scipy peer.
+"""`kescl bench fit`: run time against error of every optimizer choice, and a scipy peer.
 
 Each choice fits the same capture with the same model, loss and start; the
 objective's trace (wall seconds since the fit began, evaluations, best loss
@@ -116,7 +116,7 @@ def bench_fit(captures, model_name: str = "ggx-aniso", loss: str = "log", seed: 
 
 
 def bench_fit_command(capture: str, models: str, emit) -> None:
-    """`kescl bench --fit [CAPTURE]`: ``capture`` a path, or "virtual" for a fresh reduced full capture."""
+    """`kescl bench fit [CAPTURE]`: ``capture`` a path, or "virtual" for a fresh reduced full capture."""
     import tempfile
     from pathlib import Path
 

@@ -10,6 +10,8 @@ about y; theta_d = acos(d_z), phi_d = atan2(d_y, d_x).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 HALF_PI = 0.5 * np.pi
@@ -139,3 +141,40 @@ def above_horizon_mask(theta_h, theta_d, phi_d) -> np.ndarray:
     a = np.cos(th) * np.cos(td)
     b = (np.sin(th) * np.sin(td)) * np.abs(np.cos(pd))
     return (a - b) > 0.0
+
+
+# --- sample angles -------------------------------------------------------------------------
+#
+# The seed's specular plane (its Step 1 poses): light, camera and normal in one plane, light
+# and camera on opposite sides of the normal, 90 degrees apart (theta_d = 45 degrees).
+SPECULAR_THETA_D_TOL_DEG = 1.0   # |theta_d - 45| of a specular-plane sample
+SPECULAR_PLANE_TOL_DEG = 1.0     # how far wo may lie out of the plane of wi and the normal
+
+
+def sample_angles(wi, wo) -> dict:
+    """theta_h, theta_d, psi (degrees, psi folded to [0, 180)) and the specular-plane test per sample."""
+    wi = np.asarray(wi, dtype=np.float64)
+    wo = np.asarray(wo, dtype=np.float64)
+    s = wi + wo
+    h = s / np.linalg.norm(s, axis=1, keepdims=True)
+    r = np.hypot(h[:, 0], h[:, 1])
+    theta_h = np.degrees(np.arctan2(r, h[:, 2]))
+    theta_d = np.degrees(np.arctan2(np.linalg.norm(np.cross(wi, h), axis=1), np.sum(wi * h, axis=1)))
+    d = wi - wo
+    along_h = r > 1e-9
+    phi = np.where(along_h, np.arctan2(h[:, 1], h[:, 0]), np.arctan2(d[:, 1], d[:, 0]))
+    psi = np.mod(np.degrees(phi), 180.0)
+    psi = np.where(psi >= 180.0 - 1e-9, 0.0, psi)
+    cross = np.cross(wi, wo)
+    out_of_plane = np.abs(cross[:, 2]) / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)
+    opposite = wi[:, 0] * wo[:, 0] + wi[:, 1] * wo[:, 1] <= 1e-12
+    in_plane = (out_of_plane <= math.sin(math.radians(SPECULAR_PLANE_TOL_DEG))) & opposite
+    specular = in_plane & (np.abs(theta_d - 45.0) <= SPECULAR_THETA_D_TOL_DEG)
+    return {"theta_h": theta_h, "theta_d": theta_d, "psi": psi, "specular_plane": specular}
+
+
+def nearest_orientation(psi_deg) -> np.ndarray:
+    """The nearest of the four measured orientations, 0, 45, 90 and 135 degrees, to each psi
+    (degrees, mod 180): weft, bias, warp, bias."""
+    k = np.rint(np.mod(np.asarray(psi_deg, dtype=np.float64), 180.0) / 45.0).astype(np.int64) % 4
+    return 45 * k

@@ -22,7 +22,7 @@ which seed figure it stands for:
   each incidence direction (needs a model).
 
 Values are the mean of the R, G and B BRDF (1/sr). Sample geometry comes
-from kescl.fit.seed.sample_angles (the same test fitting uses); models are
+from kescl.geometry.sample_angles (the same test fitting uses); models are
 evaluated by their float64 OpenCL kernel, as scoring does. Figures are drawn
 on matplotlib Figure objects (the Agg canvas), never through pyplot, so a
 caller's backend is left alone.
@@ -77,7 +77,7 @@ class _Data:
 
 def _gather(captures) -> _Data:
     from kescl.fit.samples import pool
-    from kescl.fit.seed import nearest_orientation, sample_angles
+    from kescl.geometry import nearest_orientation, sample_angles
     from kescl.geometry import vec_to_sph
 
     caps = captures if isinstance(captures, (list, tuple)) else [captures]

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from kescl.fit.samples import Samples, pool
-from kescl.fit.seed import nearest_orientation, sample_angles
+from kescl.geometry import nearest_orientation, sample_angles
 from kescl.models.kes import ORIENTATIONS_DEG
 
 INCIDENCE_BIN_DEG = 15.0

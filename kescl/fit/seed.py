@@ -37,11 +37,10 @@ import numpy as np
 
 from kescl.errors import KesclError
 from kescl.fit.samples import Samples, pool
+from kescl.geometry import nearest_orientation, sample_angles  # noqa: F401  (re-exported)
 from kescl.models.kes import CURVE_NAMES, ORIENTATIONS_DEG
 
 ORIENTATION_TOL_DEG = 3.0   # |psi - label| for a specular-plane sample to count at that orientation
-THETA_D_TOL_DEG = 1.0       # |theta_d - 45| of a specular-plane sample
-PLANE_TOL_DEG = 1.0         # how far wo may lie out of the plane of wi and the normal
 NODE_DECIMALS = 3           # theta_h (degrees) rounded to this many decimals groups samples into nodes
 CURVE_FLOOR = 1e-8          # the kes schema's lower bound of a curve value
 STEP_RANGE_DEG = (0.1, 15.0)  # the kes schema's bounds of theta_h_step_deg
@@ -57,28 +56,6 @@ def _directions(data):
     return data.directions()
 
 
-def sample_angles(wi, wo) -> dict:
-    """theta_h, theta_d, psi (degrees, psi folded to [0, 180)) and the specular-plane test per sample."""
-    wi = np.asarray(wi, dtype=np.float64)
-    wo = np.asarray(wo, dtype=np.float64)
-    s = wi + wo
-    h = s / np.linalg.norm(s, axis=1, keepdims=True)
-    r = np.hypot(h[:, 0], h[:, 1])
-    theta_h = np.degrees(np.arctan2(r, h[:, 2]))
-    theta_d = np.degrees(np.arctan2(np.linalg.norm(np.cross(wi, h), axis=1), np.sum(wi * h, axis=1)))
-    d = wi - wo
-    along_h = r > 1e-9
-    phi = np.where(along_h, np.arctan2(h[:, 1], h[:, 0]), np.arctan2(d[:, 1], d[:, 0]))
-    psi = np.mod(np.degrees(phi), 180.0)
-    psi = np.where(psi >= 180.0 - 1e-9, 0.0, psi)
-    cross = np.cross(wi, wo)
-    out_of_plane = np.abs(cross[:, 2]) / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)
-    opposite = wi[:, 0] * wo[:, 0] + wi[:, 1] * wo[:, 1] <= 1e-12
-    in_plane = (out_of_plane <= math.sin(math.radians(PLANE_TOL_DEG))) & opposite
-    specular = in_plane & (np.abs(theta_d - 45.0) <= THETA_D_TOL_DEG)
-    return {"theta_h": theta_h, "theta_d": theta_d, "psi": psi, "specular_plane": specular}
-
-
 def orientation_of(capture) -> np.ndarray:
     """Orientation psi of each sample in degrees, [0, 180): phi_h folded mod 180 degrees.
 
@@ -86,12 +63,6 @@ def orientation_of(capture) -> np.ndarray:
     incidence. :func:`nearest_orientation` turns it into the four KES labels.
     """
     return sample_angles(*_directions(capture))["psi"]
-
-
-def nearest_orientation(psi_deg) -> np.ndarray:
-    """The nearest of 0, 45, 90, 135 degrees to each psi (degrees, mod 180)."""
-    k = np.rint(np.mod(np.asarray(psi_deg, dtype=np.float64), 180.0) / 45.0).astype(np.int64) % 4
-    return np.asarray(ORIENTATIONS_DEG)[k]
 
 
 def _unit_curve_model(model_name: str):

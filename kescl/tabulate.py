@@ -103,7 +103,7 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
     th, td, pd = geo.merl_bin_centers(shape)
 
     ctx, q = get_context(), get_queue()
-    prog = program_for(model, precision == "float64")
+    prog = program_for(model, precision == "float64", specialise=True)
     mf = cl.mem_flags
     to_dev = lambda a, t=dtype: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
                                           hostbuf=np.ascontiguousarray(a, dtype=t))

@@ -168,7 +168,7 @@ class SlabEvaluator:
         self.theta_h, phi_h, theta_d, phi_d = aniso_bin_centers(shape, reciprocal)
         self.theta_d, self.phi_d_computed = theta_d, phi_d[: self.plan.phi_d_computed]
         self.ctx, self.q = get_context(), get_queue()
-        self.kernel = cl.Kernel(program_for(type(model), precision == "float64"), "tabulate_aniso")
+        self.kernel = cl.Kernel(program_for(model, precision == "float64", specialise=True), "tabulate_aniso")
         mf = cl.mem_flags
         self._to_dev = lambda a, t=self.dtype: cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
                                                          hostbuf=np.ascontiguousarray(a, dtype=t))

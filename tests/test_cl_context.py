@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 EXAMPLE = Path(__file__).parent.parent / "examples" / "ggx-aniso.json"
 
 
@@ -41,3 +43,24 @@ def test_kernel_cache_lives_in_the_user_cache_and_is_reused(tmp_path):
     assert built, "PoCL wrote no compiled kernel to the per-user cache"
     assert run().returncode == 0
     assert kernels() == built  # the second run compiled nothing new
+
+
+def test_program_for_builds_the_variant_the_caller_asks_for():
+    """specialise=True leaves out what the instance's parameters switch off (kes with a = 0: no
+    four-leaf term); specialise=False is the general program, the same for every parameter value."""
+    import pyopencl as cl
+
+    from kescl.cl.context import program_for
+    from kescl.models import MODELS
+    from kescl.presets import example_model
+
+    flat = example_model("kes")
+    flat = type(flat)({**flat.params, "correction_a": 0.0})
+    assert flat.kernel_defines == ("KES_NO_CORRECTION",)
+    source = lambda prog: prog.get_info(cl.program_info.SOURCE)
+    assert "#define KES_NO_CORRECTION 1" in source(program_for(flat, False, specialise=True))
+    general = program_for(flat, False, specialise=False)
+    assert "KES_NO_CORRECTION 1" not in source(general)
+    assert program_for(MODELS["kes"], False, specialise=False) is general
+    with pytest.raises(TypeError, match="instance"):
+        program_for(MODELS["kes"], False, specialise=True)

@@ -183,7 +183,7 @@ def test_call_free_sincos_bound():
     """kernels/render_view.cl's k_sincos: |error| < 3e-8 (float32) and 1e-15 (float64) on |x| < 60."""
     import pyopencl as cl
 
-    from kescl.cl.context import get_context, get_queue
+    from kescl.cl.context import get_context, get_queue, program_source
 
     probe = """
     __kernel void t_sincos(__global const REAL* x, __global REAL* s, __global REAL* c)
@@ -193,7 +193,7 @@ def test_call_free_sincos_bound():
     for double, bound in ((False, 3e-8), (True, 1e-15)):
         dt = np.float64 if double else np.float32
         x = x64.astype(dt)
-        src = ("#define KESCL_DOUBLE 1\n" if double else "") + R._view_source() + probe
+        src = program_source(R.VIEW_FILES, double) + probe
         prog = cl.Program(get_context(), src).build(options=["-cl-std=CL1.2"])
         mf = cl.mem_flags
         xb = cl.Buffer(get_context(), mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x)
@@ -278,7 +278,7 @@ def _eval_table_kernel(source, wi, wo, precision):
     buf = lambda a: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a, dt))
     out = np.empty((len(wi), 3), dt)
     obuf = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
-    prog = program_for(type(source), precision == "float64", extra=("render.cl",))
+    prog = program_for(type(source), precision == "float64", specialise=False, extra=("render.cl",))
     cl.Kernel(prog, "eval_dirs")(q, (len(wi),), None, buf(wi), buf(wo), buf(source.pack()), obuf)
     cl.enqueue_copy(q, out, obuf)
     return out.astype(np.float64)

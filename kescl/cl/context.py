@@ -69,37 +69,43 @@ def kernel_source(name: str) -> str:
     return resource_dir("kescl.kernels", "kernels").joinpath(name).read_text()
 
 
-def program_for(model, double: bool, extra: tuple[str, ...] = ()):
-    """The compiled program of a model (its headers, kernel file and drivers).
+def program_for(model, double: bool, *, specialise: bool, extra: tuple[str, ...] = ()):
+    """The compiled program of a model or a table: its headers, kernel file, drivers.cl, then ``extra``.
 
-    Given a model instance, its ``kernel_defines`` pick a specialised variant
-    (e.g. kes without the four-leaf term when a = 0); given a class, the
-    general program that serves every parameter value.
+    The caller chooses. specialise=True: a program for this one parameter set,
+    whose ``kernel_defines`` switch off the terms those parameters leave at zero
+    (kes without the four-leaf term when a = 0): a table, a render. False: the
+    general program that serves every parameter value, for a fit, whose
+    parameters change between calls (a class may be given then).
     """
-    defines = () if isinstance(model, type) else tuple(model.kernel_defines)
-    return build_program(model.kernel_file, double, tuple(model.kernel_headers), extra, defines)
+    if specialise and isinstance(model, type):
+        raise TypeError("a specialised program is built for a model instance, not a class")
+    defines = tuple(getattr(model, "kernel_defines", ())) if specialise else ()
+    return build_program((*model.kernel_headers, model.kernel_file, "drivers.cl", *extra), double, defines)
 
 
-@functools.lru_cache(maxsize=None)
-def build_program(model_file: str, double: bool, headers: tuple[str, ...] = (),
-                  extra: tuple[str, ...] = (), defines: tuple[str, ...] = ()):
-    """Build common.h + headers + kernels/<model_file> + drivers.cl (+ extra sources).
+def program_source(files: tuple[str, ...], double: bool, defines: tuple[str, ...] = ()) -> str:
+    """The text a program compiles: the precision and term switches, common.h, then ``files`` (kernels/).
 
     Sources are concatenated on the host (no #include) so PoCL's cache key is
     the full text. Model parameters are kernel arguments, never defines, so one
     program serves every fit iteration; ``defines`` only switch whole terms off.
     """
+    parts = ["#define KESCL_DOUBLE 1\n" if double else "", *(f"#define {d} 1\n" for d in defines),
+             kernel_source("common.h"), *map(kernel_source, files)]
+    return "\n".join(parts)
+
+
+@functools.lru_cache(maxsize=None)
+def build_program(files: tuple[str, ...], double: bool, defines: tuple[str, ...] = ()):
+    """Build (once per process; PoCL caches across runs) :func:`program_source` of these files."""
     import pyopencl as cl
 
     if double and not device_supports_double():
         raise KesclError("the OpenCL device has no float64 support, which fitting needs; "
                          f"{_INSTALL_HINT}.")
-    parts = ["#define KESCL_DOUBLE 1\n" if double else "", *(f"#define {d} 1\n" for d in defines),
-             kernel_source("common.h"), *map(kernel_source, headers),
-             kernel_source(model_file), kernel_source("drivers.cl")]
-    parts += [kernel_source(x) for x in extra]
-    src = "\n".join(parts)
     try:
-        return cl.Program(get_context(), src).build(options=["-cl-std=CL1.2"])
+        return cl.Program(get_context(), program_source(files, double, defines)).build(
+            options=["-cl-std=CL1.2"])
     except cl.RuntimeError as exc:  # a kernel bug, not a user error: keep the log
-        raise RuntimeError(f"OpenCL build of {model_file} failed:\n{exc}") from exc
+        raise RuntimeError(f"OpenCL build of {', '.join(files)} failed:\n{exc}") from exc

@@ -22,7 +22,7 @@ class DirectionEvaluator:
         self.n = len(wi)
         ctx = get_context()
         mf = cl.mem_flags
-        self._prog = program_for(model_cls, double)
+        self._prog = program_for(model_cls, double, specialise=False)  # one program, every iteration
         self._kernel = cl.Kernel(self._prog, "eval_dirs")
         to_dev = lambda a: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
                                      hostbuf=np.ascontiguousarray(a, dtype=self.dtype))

@@ -45,8 +45,7 @@ The modules, in the order a render uses them:
 
 from kescl.render.camera import (DEFAULT_FOV_DEG, DEFAULT_VIEW_DEG, MAX_FOV_DEG, SHAPES, _framing,
                                  direction)
-from kescl.render.device import (RenderResult, Renderer, _view_program, _view_source, render,
-                                 render_layers, turntable)
+from kescl.render.device import VIEW_FILES, RenderResult, Renderer, render, render_layers, turntable
 from kescl.render.drape import DRAPE_BUMP, DRAPE_FOLDS, _drape_bound, drape_height
 from kescl.render.image import LUMINANCE, auto_exposure, contact_sheet, save_exr, save_png, tone_map
 from kescl.render.lights import (DEFAULT_ENV_LIGHTS, DEFAULT_LIGHT_DEG, Light, environment_lights,

@@ -18,20 +18,7 @@ from kescl.render.scene import Scene
 from kescl.render.sources import load_source
 
 
-def _view_source() -> str:
-    from kescl.cl.context import kernel_source
-
-    return kernel_source("common.h") + "\n" + kernel_source("render_view.cl")
-
-
-@functools.lru_cache(maxsize=None)
-def _view_program(double: bool):
-    import pyopencl as cl
-
-    from kescl.cl.context import get_context
-
-    src = ("#define KESCL_DOUBLE 1\n" if double else "") + _view_source()
-    return cl.Program(get_context(), src).build(options=["-cl-std=CL1.2"])
+VIEW_FILES = ("render_view.cl",)      # the geometry passes and resolve_pixels: no model in them
 
 
 class _BufferPool:
@@ -77,7 +64,7 @@ class Renderer:
     def __init__(self, scene, precision: str | None = None):
         import pyopencl as cl
 
-        from kescl.cl.context import get_context, get_queue
+        from kescl.cl.context import build_program, get_context, get_queue
 
         if isinstance(scene, SurfaceSamples):
             raise TypeError("use Renderer.from_samples for host geometry")
@@ -99,7 +86,7 @@ class Renderer:
             args += [to_dev(table), self.dtype(_drape_bound()),
                      np.uint32(_drape_march(view, extent, dist, self.width, self.height)),
                      np.uint32(DRAPE_BISECTIONS), self.dtype(DRAPE_ON_SURFACE)]
-        cl.Kernel(_view_program(self.double), f"geometry_{sc.shape}")(
+        cl.Kernel(build_program(VIEW_FILES, self.double), f"geometry_{sc.shape}")(
             q, (self.width, self.height * self.spp), None, *args, self._frame, self._hits)
 
     @classmethod
@@ -178,11 +165,12 @@ class Renderer:
 
         from kescl.cl.context import program_for
 
-        cls = type(source)
-        if cls not in self._kernels:
-            self._kernels[cls] = cl.Kernel(program_for(cls, self.double, extra=("render.cl",)),
-                                           "render_light")
-        return self._kernels[cls]
+        # One parameter set per render: the program specialised for it (its terms at zero left out).
+        key = (type(source), tuple(getattr(source, "kernel_defines", ())))
+        if key not in self._kernels:
+            self._kernels[key] = cl.Kernel(program_for(source, self.double, specialise=True,
+                                                       extra=("render.cl",)), "render_light")
+        return self._kernels[key]
 
     def _shade_on_device(self, source, lights, orientation, tint) -> None:
         """Run the shading pass, one launch per light, into the device's acc planes."""
@@ -215,7 +203,7 @@ class Renderer:
         """(rgb (height, width, 3), alpha (height, width)), float64, resolved on the device."""
         import pyopencl as cl
 
-        from kescl.cl.context import get_context, get_queue
+        from kescl.cl.context import build_program, get_context, get_queue
 
         self._shade_on_device(source, lights, orientation, tint)
         ctx, q, dt, mf = get_context(), get_queue(), self.dtype, cl.mem_flags
@@ -223,7 +211,7 @@ class Renderer:
         size = np.dtype(dt).itemsize
         rgb_buf = cl.Buffer(ctx, mf.WRITE_ONLY, 3 * pixels * size)
         alpha_buf = cl.Buffer(ctx, mf.WRITE_ONLY, pixels * size)
-        cl.Kernel(_view_program(self.double), "resolve_pixels")(
+        cl.Kernel(build_program(VIEW_FILES, self.double), "resolve_pixels")(
             q, (pixels,), None, np.uint32(self.spp), self._acc, self._hits, rgb_buf, alpha_buf)
         rgb, alpha = np.empty((3, pixels), dtype=dt), np.empty(pixels, dtype=dt)
         cl.enqueue_copy(q, rgb, rgb_buf)

@@ -108,9 +108,6 @@ class SymmetryPlan:
     flip: np.ndarray
     phi_d_computed: int
 
-    def fraction(self, n_ph: int, n_pd: int) -> float:
-        return len(self.computed) * self.phi_d_computed / (n_ph * n_pd)
-
 
 def symmetry_plan(model: Model, shape, reciprocal: bool = True) -> SymmetryPlan:
     """The phi_h / phi_d bins a slab needs computed, given the model's symmetries."""
@@ -219,10 +216,6 @@ class SlabEvaluator:
         for src, flip in zip(self.plan.source, self.plan.flip):
             # mirror: phi_d bin m holds what bin n_pd - 1 - m of the source holds
             yield block[src, :, ::-1] if flip else block[src]
-
-    def slab(self, i: int) -> np.ndarray:
-        """Slab i as a new (n_ph, n_td, n_pd, 3) array."""
-        return np.stack(list(self.bins(self.block(i))))
 
 
 def check_block(block: np.ndarray, i: int, model: Model) -> None:

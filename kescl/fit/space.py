@@ -80,7 +80,6 @@ class ParameterSpace:
         self._vmax = np.array([c.hi for c in coords])
         self._groups = self._slots(coords)
         self._names = {c.name for c in coords}
-        self.global_index = np.array([i for i, c in enumerate(coords) if not c.local_only], dtype=np.int64)
 
     def _slots(self, coords):
         """Per parameter: (name, size, coordinate positions, indices into the parameter or None)."""

@@ -20,7 +20,6 @@ import numpy as np
 
 MAX_BYTES = 200_000
 TILE = 220
-DYE = (0.55, 0.04, 0.06)
 
 
 def _small_png(path: Path) -> None:
@@ -46,7 +45,7 @@ def main(out: Path) -> list[Path]:
         run_demo(tmp)
         model = load_model(Path(tmp) / f"{FABRIC}-kes.json")
         tiles = []
-        for shape, tint in (("sphere", None), ("swatch", None), ("drape", DYE)):
+        for shape, tint in (("sphere", None), ("swatch", None), ("drape", R.SEED_DYE)):
             res = R.render_layers(model, shape=shape, width=TILE, spp=9, tint=tint)
             tiles.append(R.tone_map(res.rgb, res.alpha))
         gap = np.full((TILE, 6, 3), 255, dtype=np.uint8)

@@ -19,7 +19,6 @@ FABRIC = "satin"
 # A reduced anisotropic table (45 theta_h x 90 phi_h x 45 theta_d x 90 phi_d):
 # MoonRay's full default is 6.3 GB, too much for a demo.
 ANISO_SHAPE = (45, 90, 45, 90)
-DYE = (0.55, 0.04, 0.06)  # the seed rendered its black fabric dyed red (Fig. 25)
 
 
 def _step(n: int, total: int, text: str) -> None:
@@ -31,7 +30,7 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
     from kescl.capture import capture_sim
     from kescl.fit import fit_model, score_model
     from kescl.models import save_model
-    from kescl.render import render_layers, save_png
+    from kescl.render import SEED_DYE, render_layers, save_png
     from kescl.report import write_report
     from kescl.usd import export_material, write_tables
 
@@ -75,14 +74,14 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
     written += [Path(p) for p in tables.values()]
 
     _step(5, total, "USD material (MaterialX standard_surface, OpenPBR, UsdPreviewSurface, kescl shader)")
-    usd_path = export_material(model, out / f"{FABRIC}.usda", tables=tables, tint=DYE,
+    usd_path = export_material(model, out / f"{FABRIC}.usda", tables=tables, tint=SEED_DYE,
                                model_path=model_path)
     written.append(Path(usd_path))
 
     _step(6, total, "preview renders")
     for shape in ("sphere", "drape"):
         png = out / f"preview-{shape}.png"
-        res = render_layers(model, shape=shape, width=384, tint=DYE)
+        res = render_layers(model, shape=shape, width=384, tint=SEED_DYE)
         save_png(res.rgb, png, res.alpha)  # grey backdrop, exposure set on the fabric
         written.append(png)
 

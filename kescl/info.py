@@ -11,13 +11,11 @@ import numpy as np
 from kescl.errors import KesclError
 
 
-def describe_model(path: Path) -> str:
-    from kescl.models import load_model
-
-    m = load_model(path)
-    lines = [f"{path}: kescl model file", f"  model: {m.name} ({m.summary})"]
-    for p in m.schema:
-        v = m.params[p.name]
+def parameter_rows(model) -> list[tuple[str, str, str]]:
+    """(name, value as text, meaning) of each parameter: the table `kescl info` and the report show."""
+    rows = []
+    for p in model.schema:
+        v = model.params[p.name]
         if p.size == 0:
             v = np.asarray(v)
             text = f"{len(v)} nodes, {v.min():.4g} .. {v.max():.4g}"
@@ -25,7 +23,16 @@ def describe_model(path: Path) -> str:
             text = "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
         else:
             text = f"{v:.6g}"
-        lines.append(f"  {p.name:18s} {text:32s} {p.doc}")
+        rows.append((p.name, text, p.doc))
+    return rows
+
+
+def describe_model(path: Path) -> str:
+    from kescl.models import load_model
+
+    m = load_model(path)
+    lines = [f"{path}: kescl model file", f"  model: {m.name} ({m.summary})"]
+    lines += [f"  {name:18s} {text:32s} {doc}" for name, text, doc in parameter_rows(m)]
     lines.append(f"  mirror-symmetric about the weft: {'yes' if m.mirror_symmetric else 'no'}")
     if hasattr(m, "poles"):
         poles = m.poles()

@@ -10,7 +10,6 @@ browser with no network, and can be mailed or archived as one file.
 from __future__ import annotations
 
 import base64
-import datetime as _dt
 import html
 import io
 import json
@@ -21,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from kescl import __version__
+from kescl.capture.file import utc_now
 from kescl.fileio import atomic_write
 
 PREVIEW_SIZE = 256
 PREVIEW_SPP = 4
-DYE = (0.55, 0.04, 0.06)          # the seed's Fig. 25 dyed its black fabric red
 TURNTABLE_FRAMES = 4
 
 CSS = """
@@ -72,6 +71,10 @@ def _esc(x) -> str:
 
 
 def _num(v) -> str:
+    if v is None:
+        return "none"           # e.g. max_time_s: no time limit
+    if isinstance(v, bool):
+        return "yes" if v else "no"
     return f"{v:.4g}" if isinstance(v, float) else _esc(v)
 
 
@@ -105,17 +108,19 @@ def _value_html(v) -> str:
 
 
 def _params_table(model) -> str:
-    rows = []
-    for p in model.schema:
-        v = model.params[p.name]
-        if isinstance(v, np.ndarray) and p.size == 0:
-            shown = f"{v.size} nodes, {v.min():.4g} … {v.max():.4g}"
-        elif isinstance(v, np.ndarray):
-            shown = ", ".join(f"{x:.4g}" for x in v)
-        else:
-            shown = _num(v)
-        rows.append(f"<tr><th>{_esc(p.name)}</th><td>{_esc(shown)}</td><td>{_esc(p.doc)}</td></tr>")
+    from kescl.info import parameter_rows
+
+    rows = [f"<tr><th>{_esc(name)}</th><td>{_esc(text)}</td><td>{_esc(doc)}</td></tr>"
+            for name, text, doc in parameter_rows(model)]
     return "<table><tr><th>parameter</th><th>value</th><th>meaning</th></tr>" + "".join(rows) + "</table>"
+
+
+def _device(dev) -> str:
+    """A capture's device record as a reader names it: maker, model and serial."""
+    if not isinstance(dev, dict):
+        return str(dev or "")
+    return " ".join(str(dev[k]) if k != "serial" else f"serial {dev[k]}"
+                    for k in ("maker", "model", "serial") if dev.get(k) is not None)
 
 
 def _capture_table(captures, names) -> str:
@@ -124,7 +129,7 @@ def _capture_table(captures, names) -> str:
         plan = cap.meta.get("plan")
         plan = plan.get("name") if isinstance(plan, dict) else plan
         rows.append(f"<tr><td>{_esc(name)}</td><td>{_esc(plan or '')}</td><td class=num>{cap.n}</td>"
-                    f"<td>{_esc(cap.meta.get('device', ''))}</td><td><code>{cap.content_hash()[:16]}…</code>"
+                    f"<td>{_esc(_device(cap.meta.get('device')))}</td><td><code>{cap.content_hash()[:16]}…</code>"
                     f"</td></tr>")
     return ("<table><tr><th>capture</th><th>plan</th><th>samples</th><th>device</th>"
             "<th>samples sha256</th></tr>" + "".join(rows) + "</table>")
@@ -134,11 +139,12 @@ def _renders(model, size: int) -> list[tuple[str, str]]:
     """(caption, data URI) of the preview renders; one exposure for the turntable's tiles."""
     from kescl import render as R
 
+    dye = R.SEED_DYE
     out = []
     for shape, tint, caption in (("sphere", None, "sphere"), ("swatch", None, "flat swatch"),
                                  ("drape", None, "drape: the weave follows the folds"),
-                                 ("drape", DYE, "drape dyed red (the seed's Fig. 25): tint "
-                                  + " ".join(f"{c:g}" for c in DYE))):
+                                 ("drape", dye, "drape dyed red (the seed's Fig. 25): tint "
+                                  + " ".join(f"{c:g}" for c in dye))):
         res = R.render_layers(model, shape=shape, width=size, spp=PREVIEW_SPP, tint=tint)
         out.append((caption, _image_uri(R.tone_map(res.rgb, res.alpha))))
     results, psis = R.turntable(model, TURNTABLE_FRAMES, shape="sphere", width=size // 2, spp=PREVIEW_SPP)
@@ -171,7 +177,7 @@ def write_report(capture, model, out_path, names=None, preview_size: int = PREVI
     renders = _renders(model, preview_size)
 
     title = f"kescl report: {model.name} model of {', '.join(Path(str(n)).name for n in names)}"
-    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    now = utc_now()
     parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_esc(title)}</title>",
              f"<style>{CSS}</style></head><body>",
              f"<h1>{_esc(title)}</h1>",

@@ -94,6 +94,20 @@ def test_report_is_self_contained_and_renders_in_a_headless_browser(tmp_path, sp
     check_screenshot(page, tmp_path)
 
 
+def test_report_shows_values_as_words_not_python_reprs(tmp_path, specular_capture, seed_model):
+    """No 'None', 'True' or dict repr on the page: a missing limit reads 'none', a device its name."""
+    from kescl.report import write_report
+
+    specular_capture.meta["device"] = {"maker": "Murakami", "model": "OGM-3", "serial": "7", "protocol": 1}
+    prov = {"fit": {"max_time_s": None, "free": True, "optimizer": {"name": "LN_BOBYQA"}}}
+    text = write_report(specular_capture, seed_model, tmp_path / "r.html", preview_size=32,
+                        provenance=prov).read_text()
+    page = re.sub(r"<pre>.*?</pre>", "", text, flags=re.S)      # the model file's JSON aside
+    assert "Murakami OGM-3 serial 7" in page and "{'" not in page
+    assert not re.search(r">(None|True|False)<", page)
+    assert "<th>max_time_s</th><td>none</td>" in page and "<th>free</th><td>yes</td>" in page
+
+
 def test_cli_report(tmp_path, specular_capture):
     from click.testing import CliRunner
 

@@ -12,7 +12,7 @@ import json
 import os
 from pathlib import Path
 
-from kescl.capture.protocol import crc16
+from kescl.capture.protocol import seal, unseal
 from kescl.errors import KesclError
 from kescl.fileio import atomic_write
 
@@ -26,19 +26,13 @@ def journal_path(capture_path) -> Path:
 
 
 def _line(record: dict) -> bytes:
-    body = json.dumps(record, separators=(",", ":"), allow_nan=False).encode("ascii")
-    return body + b"*%04X\n" % crc16(body)
+    return seal(json.dumps(record, separators=(",", ":"), allow_nan=False).encode("ascii"))
 
 
 def _parse(line: bytes) -> dict | None:
-    body, star, crc = line.rpartition(b"*")
-    if not star or len(crc) != 4:
-        return None
     try:
-        if int(crc, 16) != crc16(body):
-            return None
-        record = json.loads(body)
-    except ValueError:
+        record = json.loads(unseal(line))
+    except ValueError:                  # FrameError (a torn or damaged line) is one too
         return None
     return record if isinstance(record, dict) else None
 

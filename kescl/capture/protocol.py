@@ -50,16 +50,14 @@ def crc16(data: bytes) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
-def encode(seq: int, *fields) -> bytes:
-    """One frame: the fields joined by spaces, the checksum, the terminator."""
-    body = " ".join([str(seq)] + [str(f) for f in fields]).encode("ascii")
+def seal(body: bytes) -> bytes:
+    """``body*CRC\\n``: the checksummed line of the wire protocol and of the capture journal."""
     return body + b"*%04X\n" % crc16(body)
 
 
-def decode(line: bytes) -> tuple[int, list[str]]:
-    """(seq, fields) of one frame, terminator stripped; FrameError if it is garbled."""
-    line = line.rstrip(b"\r\n")
-    body, star, crc = line.rpartition(b"*")
+def unseal(line: bytes) -> bytes:
+    """The body of a sealed line (its terminator stripped); FrameError if the checksum is absent or wrong."""
+    body, star, crc = line.rstrip(b"\r\n").rpartition(b"*")
     if not star or len(crc) != 4:
         raise FrameError("no checksum")
     try:
@@ -68,6 +66,17 @@ def decode(line: bytes) -> tuple[int, list[str]]:
         ok = False
     if not ok:
         raise FrameError("checksum mismatch")
+    return body
+
+
+def encode(seq: int, *fields) -> bytes:
+    """One frame: the fields joined by spaces, the checksum, the terminator."""
+    return seal(" ".join([str(seq)] + [str(f) for f in fields]).encode("ascii"))
+
+
+def decode(line: bytes) -> tuple[int, list[str]]:
+    """(seq, fields) of one frame, terminator stripped; FrameError if it is garbled."""
+    body = unseal(line)
     try:
         parts = body.decode("ascii").split()
         return int(parts[0]), parts[1:]

@@ -51,12 +51,12 @@ from kescl.render.image import LUMINANCE, auto_exposure, contact_sheet, save_exr
 from kescl.render.lights import (DEFAULT_ENV_LIGHTS, DEFAULT_LIGHT_DEG, Light, environment_lights,
                                  read_exr_rgb)
 from kescl.render.reference import SurfaceSamples, reference_radiance, surface_samples
-from kescl.render.scene import Scene
+from kescl.render.scene import SEED_DYE, Scene
 from kescl.render.sources import AnisoTableBRDF, MerlTableBRDF, load_source
 
 __all__ = ["AnisoTableBRDF", "DEFAULT_ENV_LIGHTS", "DEFAULT_FOV_DEG", "DEFAULT_LIGHT_DEG",
            "DEFAULT_VIEW_DEG", "DRAPE_BUMP", "DRAPE_FOLDS", "LUMINANCE", "Light", "MAX_FOV_DEG",
-           "MerlTableBRDF", "RenderResult", "Renderer", "SHAPES", "Scene", "SurfaceSamples",
+           "MerlTableBRDF", "RenderResult", "Renderer", "SEED_DYE", "SHAPES", "Scene", "SurfaceSamples",
            "auto_exposure", "contact_sheet", "direction", "drape_height", "environment_lights",
            "load_source", "read_exr_rgb", "reference_radiance", "render", "render_layers",
            "save_exr", "save_png", "surface_samples", "tone_map", "turntable"]

@@ -13,7 +13,7 @@ import numpy as np
 from kescl.errors import KesclError
 from kescl.render.camera import _camera_basis, _drape_march, _subpixel_offsets, _view_setup
 from kescl.render.drape import DRAPE_BISECTIONS, DRAPE_BUMP, DRAPE_FOLDS, DRAPE_ON_SURFACE, _drape_bound
-from kescl.render.reference import SurfaceSamples, _coverage, _dye, _resolve
+from kescl.render.reference import SurfaceSamples, _coverage, _dye, _hit_mask, _resolve
 from kescl.render.scene import Scene
 from kescl.render.sources import load_source
 
@@ -130,9 +130,7 @@ class Renderer:
     @property
     def hit(self) -> np.ndarray:
         """(m,) bool: which samples hit the surface."""
-        out = np.zeros(self.m, bool)
-        out[self.sample] = True
-        return out
+        return _hit_mask(self.sample, self.m)
 
     def frames(self) -> np.ndarray:
         """The 9 frame planes of the hit samples, (9, n), as the device holds them."""

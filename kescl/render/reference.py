@@ -53,9 +53,7 @@ class SurfaceSamples:
 
     def hit(self) -> np.ndarray:
         """(m,) bool: which samples hit the surface."""
-        out = np.zeros(self.m, bool)
-        out[self.sample] = True
-        return out
+        return _hit_mask(self.sample, self.m)
 
     def _rotate(self, wt, wb, wn, orientation):
         c, s = math.cos(orientation), math.sin(orientation)
@@ -88,6 +86,12 @@ class SurfaceSamples:
     def resolve(self, radiance: np.ndarray) -> np.ndarray:
         """Per-hit radiance (n, 3) -> image (height, width, 3): the mean over each pixel's spp samples."""
         return _resolve(self.sample, radiance, self.width, self.height, self.spp)
+
+
+def _hit_mask(sample: np.ndarray, m: int) -> np.ndarray:
+    out = np.zeros(m, bool)
+    out[sample] = True
+    return out
 
 
 def _coverage(sample: np.ndarray, width: int, height: int, spp: int) -> np.ndarray:

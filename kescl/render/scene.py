@@ -13,6 +13,8 @@ from kescl.render.camera import DEFAULT_FOV_DEG, _unit, direction
 from kescl.render.lights import DEFAULT_ENV_LIGHTS, DEFAULT_LIGHT_DEG, Light, environment_lights, read_exr_rgb
 from kescl.render.reference import SurfaceSamples, surface_samples
 
+SEED_DYE = (0.55, 0.04, 0.06)   # the seed renders its black fabric dyed red (Fig. 25): a tint
+
 
 @dataclass
 class Scene:

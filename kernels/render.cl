@@ -1,4 +1,4 @@
-/* Shading pass of `kescl render` (host side: kescl/render.py).
+/* Shading pass of `kescl render` (host side: kescl/render/device.py).
  *
  * The host concatenates common.h + <model>.cl (or table_merl.cl) + drivers.cl
  * + this file, so kescl_brdf is whichever BRDF is being previewed. Geometry

@@ -2,7 +2,7 @@
  * between them): geometry (one work item per sub-pixel sample casts its ray at the
  * sphere, the swatch or the drape and writes the sample's frame) and the resolve
  * into pixels. The host concatenates common.h + this file.
- * Float64 NumPy twin and conventions: kescl/render.py (surface_samples); the
+ * Float64 NumPy twin and conventions: kescl/render/reference.py (surface_samples); the
  * formulas here follow it line for line.
  *
  * Sample s = k * pixels + pixel, pixel = row * width + col: one image-sized plane
@@ -77,7 +77,7 @@ KINLINE sincos_t k_sincos(REAL x)
 
 typedef struct { REAL ox, oy, oz, dx, dy, dz; } ray_t;
 
-/* This work item's sample index s and its ray (kescl/render.py _rays). */
+/* This work item's sample index s and its ray (kescl/render/camera.py _rays). */
 KINLINE ray_t k_ray(size_t* s, __global const REAL* restrict cam, __global const REAL* restrict offsets)
 {
     const size_t col = get_global_id(0), line = get_global_id(1);   /* line = k * height + row */
@@ -155,7 +155,7 @@ __kernel void geometry_swatch(__global const REAL* restrict cam, __global const 
     k_store_frame(s, m, hit, R(1.0), R(0.0), R(0.0), R(0.0), R(0.0), R(1.0), ray, frame, hits);
 }
 
-/* The drape heightfield (kescl/render.py drape_height). drape: [0] number of folds F, then
+/* The drape heightfield (kescl/render/drape.py drape_height). drape: [0] number of folds F, then
  * 7 values per fold (amplitude, kx, ky, phase, wander amplitude, wander ky, wander phase),
  * then the bump (height, x0, y0, width). */
 typedef struct { REAL h, hx, hy; } height_t;
@@ -181,17 +181,31 @@ KINLINE height_t k_drape(REAL x, REAL y, __global const REAL* restrict drape)
     return out;
 }
 
-/* Height of the ray above the cloth at parameter t; 1 outside the square (no cloth there). */
+/* Height of the ray above the cloth at parameter t, for t on the ray's stretch over the square
+ * (the clamp only absorbs rounding at the stretch's ends). */
 KINLINE REAL k_drape_gap(ray_t ray, REAL t, __global const REAL* restrict drape)
 {
     const REAL px = ray.ox + t * ray.dx, py = ray.oy + t * ray.dy, pz = ray.oz + t * ray.dz;
-    const int inside = (px <= R(1.0)) && (px >= R(-1.0)) && (py <= R(1.0)) && (py >= R(-1.0));
-    return inside ? pz - k_drape(px, py, drape).h : R(1.0);
+    return pz - k_drape(k_min(k_max(px, R(-1.0)), R(1.0)), k_min(k_max(py, R(-1.0)), R(1.0)), drape).h;
 }
 
-/* March the slab |z| <= bound in `steps` equal steps from the top, keep the first step that
- * goes below the cloth, bisect `bisections` times and finish with one linear step; a hit on
- * the square's edge (a ray entering under the cloth) is a miss. Fixed trip counts, no exits. */
+/* Clip [*enter, *leave] to where the ray is over the square along one axis (o, d: the ray's
+ * origin and direction on it); a ray parallel to that axis's walls is over it always or never. */
+KINLINE void k_footprint(REAL o, REAL d, REAL* enter, REAL* leave)
+{
+    const REAL t1 = (R(-1.0) - o) / d, t2 = (R(1.0) - o) / d;
+    const int still = d == R(0.0), out = (o > R(1.0)) || (o < R(-1.0));
+    const REAL huge = (REAL)INFINITY;
+    *enter = k_max(*enter, still ? (out ? huge : -huge) : k_min(t1, t2));
+    *leave = k_min(*leave, still ? (out ? -huge : huge) : k_max(t1, t2));
+}
+
+/* March the ray's stretch over the cloth (the slab |z| <= bound clipped to the square) in
+ * `steps` equal steps, keep the first step that goes below the cloth, bisect `bisections` times
+ * and finish with one linear step. The stretch ends where the ray leaves the square, so the far
+ * edge is found exactly. A ray that enters the square under the cloth is a miss (the sheet's
+ * underside is not shaded). Fixed trip counts, no exits. Host twin: kescl/render/reference.py
+ * _drape. */
 __kernel void geometry_drape(__global const REAL* restrict cam, __global const REAL* restrict offsets,
                              __global const REAL* restrict drape, const REAL bound, const uint steps,
                              const uint bisections, const REAL on_surface,
@@ -200,10 +214,16 @@ __kernel void geometry_drape(__global const REAL* restrict cam, __global const R
     size_t s;
     const ray_t ray = k_ray(&s, cam, offsets);
     const size_t m = get_global_size(0) * get_global_size(1);
-    const REAL t_top = (bound - ray.oz) / ray.dz, t_bot = (-bound - ray.oz) / ray.dz;
+    REAL t_top = (bound - ray.oz) / ray.dz, t_bot = (-bound - ray.oz) / ray.dz;
+    k_footprint(ray.ox, ray.dx, &t_top, &t_bot);
+    k_footprint(ray.oy, ray.dy, &t_top, &t_bot);
+    const int over = t_top < t_bot;
+    t_top = over ? t_top : R(0.0);                 /* keep a ray that is never over the square finite */
+    t_bot = over ? t_bot : R(0.0);
     const REAL dt = (t_bot - t_top) / (REAL)steps;
-    uint found = 0;
     REAL g_lo = k_drape_gap(ray, t_top, drape), g_hi = R(0.0);
+    const int from_above = over && (g_lo > R(0.0));
+    uint found = 0;
     for (uint k = 1; k <= steps; ++k) {
         const REAL g = k_drape_gap(ray, t_top + (REAL)k * dt, drape);
         const int first = (found == 0) && (g <= R(0.0));
@@ -222,16 +242,18 @@ __kernel void geometry_drape(__global const REAL* restrict cam, __global const R
         g_hi = above ? g_hi : g;
     }
     const REAL t = lo + (hi - lo) * g_lo / k_max(g_lo - g_hi, K_TINY);
-    const REAL px = ray.ox + t * ray.dx, py = ray.oy + t * ray.dy, pz = ray.oz + t * ray.dz;
+    const REAL px = k_min(k_max(ray.ox + t * ray.dx, R(-1.0)), R(1.0));
+    const REAL py = k_min(k_max(ray.oy + t * ray.dy, R(-1.0)), R(1.0));
+    const REAL pz = ray.oz + t * ray.dz;
     const height_t h = k_drape(px, py, drape);
     const REAL err = pz - h.h;
-    const int hit = (found > 0) && (err < on_surface) && (err > -on_surface);
+    const int hit = from_above && (found > 0) && (err < on_surface) && (err > -on_surface);
     const REAL in = R(1.0) / K_SQRT(h.hx * h.hx + h.hy * h.hy + R(1.0));
     k_store_frame(s, m, hit, R(1.0), R(0.0), h.hx, -h.hx * in, -h.hy * in, in, ray, frame, hits);
 }
 
 /* Each pixel's mean radiance over its spp samples (misses count as 0) and its coverage:
- * rgb 3 planes of width * height, alpha one plane. Host twin: kescl/render.py _resolve. */
+ * rgb 3 planes of width * height, alpha one plane. Host twin: kescl/render/reference.py _resolve. */
 __kernel void resolve_pixels(const uint spp, __global const REAL* restrict acc,
                              __global const uchar* restrict hits, __global REAL* restrict rgb,
                              __global REAL* restrict alpha)

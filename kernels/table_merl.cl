@@ -1,6 +1,6 @@
 /* A MERL isotropic table as a BRDF: kescl_brdf looks up the nearest bin with
  * the canonical reader's index maps (kescl/geometry.py; reference:
- * MerlTableBRDF in kescl/render.py over kescl/geometry.merl_flat_index), so
+ * MerlTableBRDF in kescl/render/sources.py over kescl/geometry.merl_flat_index), so
  * a table renders exactly as BRDFRead.cpp samples it. Needs table_angles.h.
  *
  * p: the 90 x 90 x 180 table as RGB triples (1/sr) in the reader's flat

@@ -126,6 +126,43 @@ def test_drape_hits_are_first_crossings_and_the_weft_follows_the_folds():
     assert s.n > 0.4 * 48 * 48
 
 
+def _far_edge_profile(alpha: np.ndarray) -> np.ndarray:
+    """The drape's far silhouette per image column: covered pixels in the top half of the central
+    columns (the cloth's far edge crosses them; its sides and near edge do not)."""
+    h, w = alpha.shape
+    return alpha[: h // 2, w // 4: 3 * w // 4].sum(axis=0)
+
+
+def test_drape_far_silhouette_is_exact_per_sample_so_pixels_anti_alias_it():
+    """The far edge's profile, from the device and the host twin, against a brute-force truth: each
+    sample's ray sampled at 4,000 points over the slab, a hit where the first point over the
+    square is above the cloth and a later one below it. Marching the whole slab (and not the
+    stretch over the square) stair-stepped this edge: 0.5 px off at most here, 2.25 px at 384 px."""
+    from kescl.render import camera
+
+    width, spp = 64, 4
+    height, view, extent, dist = camera._view_setup("drape", width, None, None, math.radians(30), spp)
+    o, d = camera._rays(width, height, spp, view, extent, dist)
+    top, bot = ((z - o[:, 2]) / d[:, 2] for z in (R._drape_bound(), -R._drape_bound()))
+    u = np.linspace(0.0, 1.0, 4000)
+    truth = np.zeros(len(o), bool)
+    pixel = np.arange(len(o)) % (width * height)
+    seen = (pixel // width < height // 2) & (np.abs(pixel % width - width / 2 + 0.5) < width / 4)
+    for rows in np.array_split(np.flatnonzero(seen), 8):     # only the rays the profile counts
+        s = top[rows, None] + u[None] * (bot - top)[rows, None]
+        q = o[rows, None] + s[..., None] * d[rows, None]
+        over = (np.abs(q[..., 0]) <= 1) & (np.abs(q[..., 1]) <= 1)
+        below = q[..., 2] <= R.drape_height(q[..., 0], q[..., 1], slopes=False)[0]
+        first = np.argmax(over, axis=1)
+        entered_above = over.any(axis=1) & ~below[np.arange(len(rows)), first]
+        truth[rows] = entered_above & np.any(over & below, axis=1)
+    want = _far_edge_profile(truth.reshape(spp, height, width).mean(axis=0))
+    sc = R.Scene(shape="drape", width=width, spp=spp)
+    for alpha in (R.Renderer(sc).coverage(), sc.samples().coverage()):
+        np.testing.assert_allclose(_far_edge_profile(alpha), want, atol=0.26)   # one sample of 4
+        assert np.mean(np.abs(_far_edge_profile(alpha) - want)) < 0.02
+
+
 def test_drape_highlight_moves_with_fabric_orientation():
     model = example_model("kes")
     a = R.render(model, shape="drape", width=48, spp=1, orientation=0.0)

@@ -141,25 +141,49 @@ def _swatch(o, d):
     return hit, p[hit], np.tile([1.0, 0.0, 0.0], (m, 1)), np.tile([0.0, 0.0, 1.0], (m, 1))
 
 
+def _footprint(o, d):
+    """Ray parameters (enter, leave) of the prism over the square |x|, |y| <= 1; enter >= leave:
+    the ray never passes over the square."""
+    enter, leave = np.full(len(o), -np.inf), np.full(len(o), np.inf)
+    for a in (0, 1):
+        oa, da = o[:, a], d[:, a]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (-1.0 - oa) / da, (1.0 - oa) / da
+        still = da == 0.0                                  # parallel to the walls: always or never over
+        out = np.abs(oa) > 1.0
+        enter = np.maximum(enter, np.where(still, np.where(out, np.inf, -np.inf), np.minimum(t1, t2)))
+        leave = np.minimum(leave, np.where(still, np.where(out, -np.inf, np.inf), np.maximum(t1, t2)))
+    return enter, leave
+
+
 def _drape(o, d, steps: int):
-    """First hit of each ray with the heightfield: march the slab |z| <= bound in ``steps`` equal
-    steps, bisect, interpolate."""
+    """First hit of each ray with the heightfield: march the ray's stretch over the cloth (the slab
+    |z| <= bound, clipped to the square) in ``steps`` equal steps, bisect, interpolate.
+
+    The stretch ends exactly where the ray leaves the square, so a ray that meets the cloth's
+    far edge between two steps is found there: the silhouette is exact per sample, and the
+    samples of a pixel anti-alias it (a march over the whole slab stair-stepped it).
+    """
     a = _drape_bound()
-    s_top, s_bot = _to_height(o, d, a), _to_height(o, d, -a)
-    # Rays that miss the slab's square footprint cannot hit the cloth.
-    p_top, p_bot = o + s_top[:, None] * d, o + s_bot[:, None] * d
-    lo_xy, hi_xy = np.minimum(p_top[:, :2], p_bot[:, :2]), np.maximum(p_top[:, :2], p_bot[:, :2])
-    cand = np.nonzero(np.all((lo_xy <= 1.0) & (hi_xy >= -1.0), axis=1))[0]
+    enter, leave = _footprint(o, d)
+    s_top = np.maximum(_to_height(o, d, a), enter)
+    s_bot = np.minimum(_to_height(o, d, -a), leave)
 
     def gap(s, idx):
         p = o[idx] + s[:, None] * d[idx]
-        inside = (np.abs(p[:, 0]) <= 1.0) & (np.abs(p[:, 1]) <= 1.0)
-        h = drape_height(p[:, 0], p[:, 1], slopes=False)[0]
-        return np.where(inside, p[:, 2] - h, 1.0)     # outside the square: no cloth to hit
+        # Over the square by construction: the clip only absorbs rounding at the stretch's ends.
+        h = drape_height(np.clip(p[:, 0], -1.0, 1.0), np.clip(p[:, 1], -1.0, 1.0), slopes=False)[0]
+        return p[:, 2] - h
 
+    cand = np.nonzero(s_top < s_bot)[0]
+    g_top = gap(s_top[cand], cand)
+    # A ray that enters the square under the cloth passes beneath the sheet (whose underside is
+    # not shaded): a miss.
+    cand = cand[g_top > 0.0]
     ds = (s_bot - s_top) / steps
     found = np.full(len(o), -1)
     g_prev = np.ones(len(o))                           # gap at the last step above the cloth
+    g_prev[cand] = g_top[g_top > 0.0]
     g_hit = np.zeros(len(o))
     idx = cand
     k = 0
@@ -170,11 +194,11 @@ def _drape(o, d, steps: int):
         found[idx[below]] = k
         g_hit[idx[below]] = g[below]
         g_prev[idx[~below]] = g[~below]
-        idx = idx[~below & (s_top[idx] + k * ds[idx] < s_bot[idx])]
+        idx = idx[~below & (k < steps)]
     idx = np.nonzero(found > 0)[0]
     lo = s_top[idx] + (found[idx] - 1) * ds[idx]       # still above the cloth
     hi = lo + ds[idx]                                  # below it
-    g_lo, g_hi = np.where(found[idx] > 1, g_prev[idx], gap(lo, idx)), g_hit[idx]
+    g_lo, g_hi = g_prev[idx], g_hit[idx]
     for _ in range(DRAPE_BISECTIONS):
         mid = 0.5 * (lo + hi)
         g = gap(mid, idx)
@@ -183,10 +207,9 @@ def _drape(o, d, steps: int):
         hi, g_hi = np.where(above, hi, mid), np.where(above, g_hi, g)
     s_hit = lo + (hi - lo) * g_lo / np.maximum(g_lo - g_hi, 1e-300)   # last step: linear
     p = o[idx] + s_hit[:, None] * d[idx]
+    p[:, :2] = np.clip(p[:, :2], -1.0, 1.0)            # a hit on the far edge, rounded past it
     h, sx, sy = drape_height(p[:, 0], p[:, 1])
-    # A ray that enters the square under the cloth "crosses" at the square's edge, not on the
-    # cloth: it passes beneath the sheet (whose underside is not shaded), so it is a miss.
-    on = np.abs(p[:, 2] - h) < DRAPE_ON_SURFACE
+    on = np.abs(p[:, 2] - h) < DRAPE_ON_SURFACE         # a guard: the bracket always holds a root
     idx, p, sx, sy = idx[on], p[on], sx[on], sy[on]
     n = np.stack([-sx, -sy, np.ones_like(sx)], axis=1)
     n /= np.linalg.norm(n, axis=1, keepdims=True)

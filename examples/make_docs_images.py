@@ -47,7 +47,7 @@ def main(out: Path) -> list[Path]:
         tiles = []
         for shape, tint in (("sphere", None), ("swatch", None), ("drape", R.SEED_DYE)):
             res = R.render_layers(model, shape=shape, width=TILE, spp=9, tint=tint)
-            tiles.append(R.tone_map(res.rgb, res.alpha))
+            tiles.append(R.tone_map(res.rgb, res.alpha, res.exposure))
         gap = np.full((TILE, 6, 3), 255, dtype=np.uint8)
         preview = np.concatenate([tiles[0], gap, tiles[1], gap, tiles[2]], axis=1)
         written = [R.save_png(preview, out / "preview.png",

@@ -82,7 +82,7 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
     for shape in ("sphere", "drape"):
         png = out / f"preview-{shape}.png"
         res = render_layers(model, shape=shape, width=384, tint=SEED_DYE)
-        save_png(res.rgb, png, res.alpha)  # grey backdrop, exposure set on the fabric
+        save_png(res.rgb, png, res.alpha, res.exposure)  # grey backdrop, exposure keyed on the light
         written.append(png)
 
     _step(7, total, "the seed's figures and the report")

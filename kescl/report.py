@@ -146,9 +146,9 @@ def _renders(model, size: int) -> list[tuple[str, str]]:
                                  ("drape", dye, "drape dyed red (the seed's Fig. 25): tint "
                                   + " ".join(f"{c:g}" for c in dye))):
         res = R.render_layers(model, shape=shape, width=size, spp=PREVIEW_SPP, tint=tint)
-        out.append((caption, _image_uri(R.tone_map(res.rgb, res.alpha))))
+        out.append((caption, _image_uri(R.tone_map(res.rgb, res.alpha, res.exposure))))
     results, psis = R.turntable(model, TURNTABLE_FRAMES, shape="sphere", width=size // 2, spp=PREVIEW_SPP)
-    ev = R.auto_exposure(results[0].rgb, results[0].alpha)
+    ev = results[0].exposure
     tiles = [R.tone_map(r.rgb, r.alpha, ev) for r in results]
     sheet = R.contact_sheet(tiles, [f"psi {math.degrees(p):.0f} deg" for p in psis], columns=TURNTABLE_FRAMES)
     out.append(("turntable over fabric orientation ψ", _image_uri(sheet)))

@@ -454,6 +454,39 @@ def test_tone_map_is_srgb_of_the_aces_curve():
     assert bg[0, 0].tolist() == [255, 0, 0]
 
 
+def test_auto_exposure_is_keyed_on_the_light_so_a_diffuse_albedo_reads_as_itself():
+    """A Lambertian swatch facing the light, after the render's own exposure, is its albedo (a white
+    card reads CARD_WHITE); a surface brighter than that card is exposed down to MEDIAN_MAX."""
+    card = MODELS["ward-aniso"]({"alpha_x": 0.2, "alpha_y": 0.2, "diffuse": [0.6, 0.3, 0.1],
+                                 "specular": [0.0, 0.0, 0.0]})
+    for light_rgb in ((1.0, 1.0, 1.0), (3.0, 3.0, 3.0)):
+        res = R.render_layers(card, shape="swatch", width=16, spp=1, fov=0.0, light_rgb=light_rgb,
+                              light_dir=np.array([0.0, 0.0, 1.0]), view_dir=R.direction(0.5, 0.3))
+        lit = res.rgb[res.alpha == 1.0] * 2.0 ** res.exposure
+        np.testing.assert_allclose(lit, np.broadcast_to([0.6, 0.3, 0.1], lit.shape), rtol=1e-5)
+    bright = example_model("kes")                       # the satin at its grazing sheen: above the card
+    res = R.render_layers(bright, shape="swatch", width=32)
+    lum = (res.rgb @ R.LUMINANCE)[res.alpha > 0]
+    assert res.exposure < math.log2(math.pi)
+    assert np.median(lum) * 2.0 ** res.exposure == pytest.approx(R.image.MEDIAN_MAX)
+
+
+def test_the_dyed_drape_reads_as_red_cloth_and_a_black_fabric_stays_black():
+    """Keyed on the highlights (-1.35 EV), the dyed satin drape's darker half came out dark maroon
+    (median sRGB 82, 33, 35); keyed on the light, its dye shows there, and a black fabric stays black."""
+    res = R.render_layers(example_model("kes"), shape="drape", width=96, tint=R.SEED_DYE)
+    covered = res.alpha == 1.0
+    lum = (res.rgb @ R.LUMINANCE)[covered]
+    img = R.tone_map(res.rgb, res.alpha, res.exposure)[covered].astype(int)
+    r, g, b = np.median(img[lum <= np.median(lum)], axis=0)       # the darker half: the dye shows there
+    assert r >= 180 and r >= 1.3 * g and r >= 1.3 * b
+    black = example_model("kes")
+    black = type(black)({**black.params, "diffuse": [0.0, 0.0, 0.0]})
+    res = R.render_layers(black, shape="sphere", width=96)
+    img = R.tone_map(res.rgb, res.alpha, res.exposure)[res.alpha == 1.0]
+    assert np.median(img.max(axis=1)) < 60            # black cloth with a sheen, not grey
+
+
 def test_cli_render_png_exr_and_turntable(tmp_path):
     from click.testing import CliRunner
     from PIL import Image

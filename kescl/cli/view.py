@@ -54,7 +54,7 @@ def _direction(angles, what: str):
 @click.option("--env-scale", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Multiplies the environment's radiance.")
 @click.option("--exposure", type=float, default=None,
-              help="Exposure in stops [default: auto, the bright end of the surface to white].")
+              help="Exposure in stops [default: auto, keyed on the light: a white card facing it reads white, a dye as its colour; a surface brighter than that card is exposed down].")
 @click.option("--exr", "exr_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the linear radiance (and coverage as A) to this EXR.")
 @click.option("--turntable", type=click.IntRange(1, 72), default=None, metavar="N",
@@ -89,7 +89,7 @@ def render(source, output, shape, width, height, light, light_rgb, camera, fov, 
     note = f"kescl render {Path(source).name}: {shape}, {src.name}"
     if turntable is None:
         res = R.render_layers(src, orientation=math.radians(orientation), **scene)
-        ev = R.auto_exposure(res.rgb, res.alpha) if exposure is None else exposure
+        ev = res.exposure if exposure is None else exposure
         R.save_png(res.rgb, output, res.alpha, ev, note=note)
         if exr_path:
             R.save_exr(res.rgb, exr_path, res.alpha)
@@ -98,7 +98,7 @@ def render(source, output, shape, width, height, light, light_rgb, camera, fov, 
         return
     results, psis = R.turntable(src, turntable, **scene)
     first = results[0]
-    ev = R.auto_exposure(first.rgb, first.alpha) if exposure is None else exposure  # one exposure for all
+    ev = first.exposure if exposure is None else exposure  # one exposure for all
     tiles = [R.tone_map(r.rgb, r.alpha, ev) for r in results]
     labels = [f"psi {math.degrees(p):.1f} deg" for p in psis]
     R.save_png(R.contact_sheet(tiles, labels), output, note=note + ", turntable")

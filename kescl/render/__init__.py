@@ -40,7 +40,7 @@ The modules, in the order a render uses them:
 - :mod:`~kescl.render.device`: :class:`Renderer` and its buffer pool, :func:`render`, :func:`turntable`;
 - :mod:`~kescl.render.reference`: the float64 NumPy twin of the device passes, for tests and
   the render benchmark (kescl.bench.render);
-- :mod:`~kescl.render.image`: exposure, tone mapping, PNG and EXR output.
+- :mod:`~kescl.render.image`: exposure (keyed on the light), tone mapping, PNG and EXR output.
 """
 
 from kescl.render.camera import (DEFAULT_FOV_DEG, DEFAULT_VIEW_DEG, MAX_FOV_DEG, SHAPES, _framing,
@@ -48,8 +48,8 @@ from kescl.render.camera import (DEFAULT_FOV_DEG, DEFAULT_VIEW_DEG, MAX_FOV_DEG,
 from kescl.render.device import VIEW_FILES, RenderResult, Renderer, render, render_layers, turntable
 from kescl.render.drape import DRAPE_BUMP, DRAPE_FOLDS, _drape_bound, drape_height
 from kescl.render.image import LUMINANCE, auto_exposure, contact_sheet, save_exr, save_png, tone_map
-from kescl.render.lights import (DEFAULT_ENV_LIGHTS, DEFAULT_LIGHT_DEG, Light, environment_lights,
-                                 read_exr_rgb)
+from kescl.render.lights import (DEFAULT_ENV_LIGHTS, DEFAULT_LIGHT_DEG, Light, card_irradiance,
+                                 environment_lights, read_exr_rgb)
 from kescl.render.reference import SurfaceSamples, reference_radiance, surface_samples
 from kescl.render.scene import SEED_DYE, Scene
 from kescl.render.sources import AnisoTableBRDF, MerlTableBRDF, load_source
@@ -57,6 +57,6 @@ from kescl.render.sources import AnisoTableBRDF, MerlTableBRDF, load_source
 __all__ = ["AnisoTableBRDF", "DEFAULT_ENV_LIGHTS", "DEFAULT_FOV_DEG", "DEFAULT_LIGHT_DEG",
            "DEFAULT_VIEW_DEG", "DRAPE_BUMP", "DRAPE_FOLDS", "LUMINANCE", "Light", "MAX_FOV_DEG",
            "MerlTableBRDF", "RenderResult", "Renderer", "SEED_DYE", "SHAPES", "Scene", "SurfaceSamples",
-           "auto_exposure", "contact_sheet", "direction", "drape_height", "environment_lights",
+           "auto_exposure", "card_irradiance", "contact_sheet", "direction", "drape_height", "environment_lights",
            "load_source", "read_exr_rgb", "reference_radiance", "render", "render_layers",
            "save_exr", "save_png", "surface_samples", "tone_map", "turntable"]

@@ -13,6 +13,8 @@ import numpy as np
 from kescl.errors import KesclError
 from kescl.render.camera import _camera_basis, _drape_march, _subpixel_offsets, _view_setup
 from kescl.render.drape import DRAPE_BISECTIONS, DRAPE_BUMP, DRAPE_FOLDS, DRAPE_ON_SURFACE, _drape_bound
+from kescl.render.image import auto_exposure
+from kescl.render.lights import card_irradiance
 from kescl.render.reference import SurfaceSamples, _coverage, _dye, _hit_mask, _resolve
 from kescl.render.scene import Scene
 from kescl.render.sources import load_source
@@ -229,11 +231,13 @@ class Renderer:
 
 @dataclass
 class RenderResult:
-    """Linear RGB radiance (H, W, 3) and coverage alpha (H, W) of one image."""
+    """Linear RGB radiance (H, W, 3) and coverage alpha (H, W) of one image, and its exposure:
+    auto_exposure keyed on the scene's lights (pass it to tone_map or save_png)."""
 
     rgb: np.ndarray
     alpha: np.ndarray
     seconds: float
+    exposure: float = 0.0
 
 
 def render_layers(source, **scene) -> RenderResult:
@@ -241,8 +245,11 @@ def render_layers(source, **scene) -> RenderResult:
     t0 = time.perf_counter()
     sc = Scene(**scene)
     source = load_source(source)
-    rgb, alpha = Renderer(sc).render(source, sc.lights(), sc.orientation, sc.tint)
-    return RenderResult(rgb, alpha, time.perf_counter() - t0)
+    renderer = Renderer(sc)                   # checks the view first (an unknown shape has no light)
+    lights = sc.lights()
+    rgb, alpha = renderer.render(source, lights, sc.orientation, sc.tint)
+    return RenderResult(rgb, alpha, time.perf_counter() - t0,
+                        auto_exposure(rgb, alpha, card_irradiance(lights)))
 
 
 def render(source, **scene) -> np.ndarray:
@@ -270,5 +277,7 @@ def turntable(source, frames: int = 8, **scene):
     results = []
     for psi in psis:
         t0 = time.perf_counter()
-        results.append(RenderResult(*renderer.render(source, lights, psi, sc.tint), time.perf_counter() - t0))
+        rgb, alpha = renderer.render(source, lights, psi, sc.tint)
+        results.append(RenderResult(rgb, alpha, time.perf_counter() - t0,
+                                    auto_exposure(rgb, alpha, card_irradiance(lights))))
     return results, psis

@@ -1,4 +1,4 @@
-"""Linear radiance to pictures: auto exposure, tone mapping, PNG and EXR output, contact sheets."""
+"""Linear radiance to pictures: exposure, tone mapping, PNG and EXR output, contact sheets."""
 
 from __future__ import annotations
 
@@ -11,25 +11,32 @@ from kescl.fileio import atomic_write
 
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-AUTO_PERCENTILE = 99.5        # auto exposure maps this percentile of covered luminance to white...
-AUTO_MEDIAN = 0.18            # ...unless that lifts the median above mid-grey (a near-uniform image)
+CARD_WHITE = 1.0          # auto exposure puts a white Lambertian card facing the light here (sRGB 0.91)...
+MEDIAN_MAX = 1.0          # ...and puts no lit surface's median brighter than that card
 
 
-def auto_exposure(rgb: np.ndarray, alpha: np.ndarray | None = None) -> float:
-    """Exposure in stops: the bright end of the lit surface (AUTO_PERCENTILE) to 1, but no brighter
-    than the median at AUTO_MEDIAN, so a nearly uniform swatch stays mid-grey instead of white."""
+def auto_exposure(rgb: np.ndarray, alpha: np.ndarray | None = None, irradiance: float = 1.0) -> float:
+    """Exposure in stops, keyed on the light as an incident-light meter is, not on the highlights.
+
+    A white Lambertian card facing the light (``irradiance``: the luminance of the irradiance
+    it receives, :func:`kescl.render.lights.card_irradiance`) reads CARD_WHITE, so a diffuse
+    colour reads as itself whatever the specular peak: a dyed cloth as its dye, a black fabric
+    black. Only a surface brighter than that card (a satin at its grazing sheen) is exposed down,
+    to keep the median of the lit surface at MEDIAN_MAX and its shading visible.
+    """
     lum = rgb @ LUMINANCE
     mask = (alpha > 0) if alpha is not None else np.ones(lum.shape, bool)
     values = lum[mask & (lum > 0)]
-    if not values.size:
-        return 0.0
-    return float(min(-math.log2(np.percentile(values, AUTO_PERCENTILE)),
-                     math.log2(AUTO_MEDIAN / np.median(values))))
+    ceiling = math.log2(MEDIAN_MAX / np.median(values)) if values.size else 0.0
+    if irradiance <= 0.0:
+        return float(ceiling)
+    return float(min(math.log2(CARD_WHITE * math.pi / irradiance), ceiling if values.size else math.inf))
 
 
 def tone_map(rgb: np.ndarray, alpha: np.ndarray | None = None, exposure: float | None = None,
              background=(0.16, 0.16, 0.18)) -> np.ndarray:
-    """Linear radiance -> 8-bit sRGB (H, W, 3): exposure (stops; None = auto), ACES-fitted curve
+    """Linear radiance -> 8-bit sRGB (H, W, 3): exposure (stops; None: auto_exposure for a light of
+    irradiance 1, the previews' default; a render's own is RenderResult.exposure), ACES-fitted curve
     (Narkowicz 2015), sRGB transfer, then the background (sRGB 0-1) under uncovered pixels."""
     ev = auto_exposure(rgb, alpha) if exposure is None else exposure
     x = np.maximum(rgb, 0.0) * 2.0 ** ev

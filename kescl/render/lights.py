@@ -11,6 +11,7 @@ import numpy as np
 
 from kescl.errors import KesclError
 from kescl.render.camera import _unit, direction
+from kescl.render.image import LUMINANCE
 
 # Light, same angles, per shape: on the sphere from above the camera's left; behind the flat
 # cloths, so that the camera sees their sheen (a grazing satin highlight).
@@ -105,3 +106,13 @@ def environment_lights(env: np.ndarray, count: int = DEFAULT_ENV_LIGHTS, scale: 
         centroid = (dirs * (w if w.sum() > 0 else np.ones_like(w))[..., None]).sum((0, 1))
         lights.append(Light(_unit(centroid, "environment light"), block.sum((0, 1))))
     return lights
+
+
+def card_irradiance(lights) -> float:
+    """Luminance of the irradiance on a card turned toward the brightest light: the most that
+    any surface point receives, max over the lights' directions of sum E_k max(cos, 0)."""
+    if not lights:
+        return 0.0
+    dirs = np.stack([light.direction for light in lights])
+    lum = np.array([float(light.irradiance @ LUMINANCE) for light in lights])
+    return float(np.max(np.maximum(dirs @ dirs.T, 0.0) @ lum))

@@ -3,8 +3,8 @@
 The seed's method, in the order a user would run it: a specular capture
 (Step 1, 116 samples) and a reduced full capture (Step 2, for the
 correction), the seed-mode fit (Steps 3-5), a score against the full
-capture, then every output kescl makes: the MERL table, a reduced-resolution
-anisotropic table, EXR tables, the USD material, preview renders and the
+capture, then every output kescl makes: the MERL table, a small anisotropic
+table, EXR tables, the USD material, preview renders and the
 report. Each step is one library call, the same ones the CLI commands make.
 """
 
@@ -16,9 +16,10 @@ from pathlib import Path
 import click
 
 FABRIC = "satin"
-# A reduced anisotropic table (45 theta_h x 90 phi_h x 45 theta_d x 90 phi_d):
-# MoonRay's full default is 6.3 GB, too much for a demo.
-ANISO_SHAPE = (45, 90, 45, 90)
+# A small anisotropic table: 18 theta_h x 36 phi_h x 18 theta_d x 36 phi_d (5-degree theta and
+# 10-degree phi bins, 5 MB). MoonRay's default resolution is 6.3 GB; `kescl tabulate --format
+# aniso` writes it.
+ANISO_SHAPE = (18, 36, 18, 36)
 
 
 def _step(n: int, total: int, text: str) -> None:
@@ -68,7 +69,7 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
         click.echo(f"      error on {name} (a training capture): log-RMSE {score['log_rmse']:.4f}, "
                    f"RMSE {score['rmse']:.4g} 1/sr")
 
-    _step(4, total, "MERL, EXR and reduced anisotropic tables (OpenCL)")
+    _step(4, total, "MERL, EXR and a small (5 MB) anisotropic table (OpenCL)")
     tables = write_tables(model, out, f"{FABRIC}-kes", kinds=("merl", "exr", "aniso"),
                           aniso_shape=ANISO_SHAPE, show_progress=True)
     written += [Path(p) for p in tables.values()]

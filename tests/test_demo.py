@@ -29,7 +29,8 @@ def test_demo_writes_every_output(tmp_path):
     exr = read_exr_table(out / "satin-kes.exr")
     np.testing.assert_allclose(exr.rgb, merl.rgb.astype(np.float32), rtol=0, atol=0)
     aniso = read_aniso(out / "satin-kes.bsdf")
-    assert aniso.rgb.shape[:4] == (45, 90, 45, 90)
+    assert aniso.rgb.shape[:4] == (18, 36, 18, 36)
+    assert sum(f.stat().st_size for f in out.rglob("*")) < 50e6       # the README's size
     from pxr import Usd, UsdShade
     stage = Usd.Stage.Open(str(out / "satin.usda"))
     assert stage.GetDefaultPrim() and any(UsdShade.Material(p) for p in stage.Traverse())

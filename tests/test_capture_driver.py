@@ -179,6 +179,42 @@ def test_silenced_device_stops_with_a_sentence_and_the_journal_resumes(tmp_path)
         sim.wait(timeout=10)
 
 
+def test_ctrl_c_says_what_to_do_next_on_every_path(tmp_path):
+    """SIGINT (Ctrl-C) while the capture waits for a silent device, before any journal exists, says
+    there is nothing to resume; while measuring, it names the `--resume` command that continues."""
+    sim = subprocess.Popen(KESCL + ["ogm-sim", "--speedup", "300"], stdout=subprocess.PIPE,
+                           stderr=subprocess.DEVNULL, text=True)
+    try:
+        port = sim.stdout.readline().strip()
+        out = tmp_path / "c.capture"
+        journal = journal_path(out)
+        sim.send_signal(signal.SIGSTOP)                   # the device is silent: we stay connecting
+        proc = subprocess.Popen(KESCL + ["capture", "--port", port, "--plan", "specular", "-o", str(out),
+                                         "--timeout", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        assert proc.stderr.readline().startswith("kescl capture: plan specular: 116 samples")
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130 and not journal.exists() and "Traceback" not in err
+        assert err.strip().splitlines()[-1].endswith("nothing was written, so run the same command again "
+                                                     "to start.")
+        sim.send_signal(signal.SIGCONT)
+        proc = subprocess.Popen(KESCL + ["capture", "--port", port, "--plan", "specular", "-o", str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while _samples_in(journal) < 10 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130 and journal.exists() and "Traceback" not in err
+        assert f"`kescl capture --resume {out}` continues" in err.strip().splitlines()[-1]
+    finally:
+        sim.send_signal(signal.SIGCONT)
+        sim.terminate()
+        sim.wait(timeout=10)
+
+
 def test_cli_capture_info_and_csv_round_trip(tmp_path):
     plan = tmp_path / "two.plan"
     plan.write_text("45 0 45 180\n45 90 45 270\n")

@@ -38,7 +38,7 @@ class SimOptions:
     seed: int = 0             # seeds camera noise, fault injection and the power-up axis positions
     noise: float = 1.0        # multiplies shot and read noise; 0 gives exact readings
     fault_rate: float = 0.0   # share of replies dropped or garbled (half each)
-    speedup: float = 100.0    # divides motion, settle, slide and exposure times
+    speedup: float = MAX_SPEEDUP  # divides motion, settle, slide and exposure times
 
     def __post_init__(self):
         if self.fabric not in FABRICS:

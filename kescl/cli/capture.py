@@ -7,12 +7,12 @@ import sys
 
 import click
 
-from kescl.capture.device import MAX_SPEEDUP
+from kescl.capture.device import MAX_SPEEDUP, SimOptions
 from kescl.capture.fabric import FABRICS
 from kescl.cli.base import main
 
 
-def _sim_options(prefix: str, default_speedup: float):
+def _sim_options(prefix: str):
     """The virtual OGM's options, shared by `ogm-sim` and `capture --port sim` (under --sim-*)."""
     def opt(name, **kw):
         return click.option(f"--{prefix}{name}", f"{prefix.replace('-', '_')}{name.replace('-', '_')}", **kw)
@@ -26,7 +26,7 @@ def _sim_options(prefix: str, default_speedup: float):
             help="Scale of the camera's shot and read noise (0: exact readings)."),
         opt("fault-rate", type=click.FloatRange(0, 1, max_open=True), default=0.0, show_default=True,
             help="Share of replies dropped or garbled (half each), e.g. 0.05."),
-        opt("speedup", type=click.FloatRange(1, MAX_SPEEDUP), default=default_speedup,
+        opt("speedup", type=click.FloatRange(1, MAX_SPEEDUP), default=SimOptions.speedup,
             show_default=True, help=f"Divides motion, settling and exposure times ({MAX_SPEEDUP:g} is "
                                     f"the fastest)."),
     ]
@@ -39,7 +39,6 @@ def _sim_options(prefix: str, default_speedup: float):
 
 
 def _sim(kw: dict, prefix: str):
-    from kescl.capture.device import SimOptions
     p = prefix.replace("-", "_")
     return SimOptions(fabric=kw[f"{p}fabric"], seed=kw[f"{p}seed"], noise=kw[f"{p}noise"],
                       fault_rate=kw[f"{p}fault_rate"], speedup=kw[f"{p}speedup"])
@@ -61,7 +60,7 @@ def _sim(kw: dict, prefix: str):
 @click.option("--retries", type=click.IntRange(0, 100), default=5, show_default=True,
               help="Resends of a command whose reply timed out or came back garbled.")
 @click.option("--force", is_flag=True, help="Replace an existing capture file.")
-@_sim_options("sim-", default_speedup=MAX_SPEEDUP)
+@_sim_options("sim-")
 def capture_cmd(port, plan, reduced, output, resume_name, timeout, retries, force, **sim_kw):
     """Drive an OGM gonioreflectometer through a measurement plan into a capture file.
 
@@ -104,8 +103,14 @@ def capture_cmd(port, plan, reduced, output, resume_name, timeout, retries, forc
         cap = run_capture(target, plan, port, resume=resume, reduced=reduced, sim=sim, timeout=timeout,
                           retries=retries, force=force, echo=echo)
     except KeyboardInterrupt:
-        echo(f"interrupted; every sample so far is in the journal: `kescl capture --resume {target}` "
-             f"continues.")
+        from kescl.capture.journal import journal_path
+
+        if journal_path(target).exists():
+            echo(f"interrupted; every sample so far is in the journal: `kescl capture --resume {target}` "
+                 f"continues.")
+        else:                                 # stopped while connecting: no journal, nothing to resume
+            echo("interrupted before the first sample; nothing was written, so run the same command "
+                 "again to start.")
         sys.exit(130)
     echo(f"wrote {target}: {cap.n} samples in {cap.meta['duration_s']:.1f} s of capturing")
 
@@ -114,7 +119,7 @@ def capture_cmd(port, plan, reduced, output, resume_name, timeout, retries, forc
 @click.option("--tcp", "tcp_port", type=click.IntRange(0, 65535), default=None,
               help="Serve on this TCP port (0: any free one) for socket://HOST:PORT instead of a pty.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address for --tcp.")
-@_sim_options("", default_speedup=100)
+@_sim_options("")
 def ogm_sim(tcp_port, host, **sim_kw):
     """Run a virtual OGM that speaks the OGM protocol (formats/ogm-protocol.md).
 

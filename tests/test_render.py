@@ -435,6 +435,19 @@ def test_unreadable_sources_are_one_sentence(tmp_path):
         R.load_source(junk)
     with pytest.raises(KesclError, match="no such model or table"):
         R.load_source(tmp_path / "missing.json")
+    from kescl.info import describe
+    from kescl.io.merl import write_merl
+    from kescl.tabulate import tabulate_iso
+
+    whole = tmp_path / "whole.binary"
+    write_merl(whole, tabulate_iso(example_model("ggx-aniso"), 4, show_progress=False))
+    trunc = tmp_path / "trunc.binary"
+    trunc.write_bytes(whole.read_bytes()[:1_000_000])
+    with pytest.raises(KesclError, match="truncated") as info_says:
+        describe(trunc)
+    with pytest.raises(KesclError) as render_says:
+        R.load_source(trunc)
+    assert str(render_says.value) == str(info_says.value)            # one diagnosis for both commands
     with pytest.raises(KesclError, match="unknown shape"):
         R.render(example_model("kes"), shape="torus")
     with pytest.raises(KesclError, match="look down"):

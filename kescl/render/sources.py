@@ -74,7 +74,8 @@ def _table_source(table, where: str):
 
 def load_source(source):
     """A model or a table to render: a Model, a table object, or a path to a model file (.json),
-    an EXR table (.exr), a MERL .binary or an anisotropic table (told apart by their headers)."""
+    an EXR table (.exr), a MERL .binary or an anisotropic table (.bsdf, .aniso): known suffixes are
+    read as `kescl info` reads them, any other name told apart by its header."""
     from kescl.models import Model
     from kescl.tabulate import IsoTable
     from kescl.tabulate_aniso import AnisoTable
@@ -90,9 +91,9 @@ def load_source(source):
     if suffix == ".json":
         from kescl.models import load_model
         return load_model(path)
-    if suffix == ".exr":
-        from kescl.io.exr import read_exr_table
-        return _table_source(read_exr_table(path), str(path))
+    from kescl.io.convert import SUFFIXES, read_table
+    if suffix in SUFFIXES:                 # read as `kescl info` does: its reader's diagnosis stands
+        return _table_source(read_table(path), str(path))
     from kescl.io.aniso import read_aniso, read_aniso_header
     from kescl.io.merl import read_merl, read_merl_header
     try:

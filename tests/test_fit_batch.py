@@ -89,3 +89,17 @@ def test_batch_on_an_existing_cluster_by_address(tmp_path):
         rows = fit_batch([capture], ["ward-aniso"], tmp_path / "fits", FAST, scheduler=cluster.scheduler_address)
     assert [r["status"] for r in rows] == ["fitted"]
     assert load_model(rows[0]["output"]).name == "ward-aniso"
+
+
+def test_printed_table_lines_up_for_long_names():
+    from kescl.fit.batch import format_rows
+
+    rows = [{"capture": "captures/" + "x" * 40 + ".capture", "model": "ashikhmin-shirley", "status": "ok",
+             "loss": 0.0123, "evaluations": 1234, "wall_s": 12.3, "message": ""},
+            {"capture": "s.capture", "model": "ggx-aniso", "status": "failed", "message": "no samples"}]
+    head, *lines = format_rows(rows).splitlines()
+    for name, value in (("model", "ashikhmin-shirley"), ("status", "ok")):
+        assert lines[0].index(value) == head.index(name)
+    assert lines[1].index("ggx-aniso") == head.index("model") and lines[1].index("failed") == head.index("status")
+    assert lines[0].index("1234") + 4 == head.index("evals") + 5          # numbers right-aligned
+    assert lines[1].endswith("no samples") and head.index("message") == lines[1].index("no samples")

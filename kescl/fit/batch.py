@@ -122,13 +122,16 @@ def write_summary(path, rows: list[dict]) -> None:
 
 
 def format_rows(rows: list[dict]) -> str:
-    head = f"{'capture':<28} {'model':<18} {'status':<10} {'loss':>11} {'evals':>7} {'wall_s':>8}  message"
-    out = [head]
-    for r in rows:
-        loss = f"{r['loss']:.4g}" if isinstance(r.get("loss"), float) else ""
-        out.append(f"{r['capture']:<28} {r['model']:<18} {r['status']:<10} {loss:>11} "
-                   f"{r.get('evaluations', '') or '':>7} {r.get('wall_s', '') or '':>8}  {r.get('message', '')}")
-    return "\n".join(out)
+    """The summary as an aligned table: each column as wide as its longest cell, numbers right-aligned."""
+    cols = [("capture", "<"), ("model", "<"), ("status", "<"), ("loss", ">"), ("evals", ">"), ("wall_s", ">")]
+    cells = [[r["capture"], r["model"], r["status"],
+              f"{r['loss']:.4g}" if isinstance(r.get("loss"), float) else "",
+              str(r.get("evaluations", "") or ""), str(r.get("wall_s", "") or "")] for r in rows]
+    widths = [max([len(name)] + [len(c[k]) for c in cells]) for k, (name, _) in enumerate(cols)]
+    line = lambda values, tail: (" ".join(f"{v:{a}{w}}" for v, (_, a), w in zip(values, cols, widths))
+                                 + f"  {tail}").rstrip()
+    return "\n".join([line([n for n, _ in cols], "message")]
+                     + [line(c, r.get("message", "")) for c, r in zip(cells, rows)])
 
 
 def fit_batch(groups: list[str], models: list[str], out_dir, options: dict | None = None,

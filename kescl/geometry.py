@@ -1,6 +1,6 @@
-"""Frames, half/difference angles and the MERL index maps (float64 NumPy).
+"""Frames, half/difference angles, the MERL index maps and the angles of measured samples (float64 NumPy).
 
-Conventions (see ARCHITECTURE.md): fabric frame x = weft, y = warp, z = normal;
+Conventions (docs/architecture.md): fabric frame x = weft, y = warp, z = normal;
 angles in radians; azimuth measured from the weft toward the warp. Half and
 difference angles follow Rusinkiewicz exactly as the canonical MERL reader
 (BRDFRead.cpp) computes them: h = normalize(wi + wo), theta_h = acos(h_z),

@@ -1,7 +1,7 @@
 """The analytic peers ward-aniso and ashikhmin-shirley: kernels against their float64
 references, reciprocity, bounded albedo, and tabulation of the example model files.
 
-Bounds (ARCHITECTURE.md, "Two implementations of every model"): the float64
+Bounds (docs/architecture.md, "Two implementations of every model"): the float64
 kernel within 1e-12 relative wherever the reference exceeds 1e-300; the
 float32 kernel within FLOAT32_REL relative wherever the value exceeds 1e-6 of
 the lobe peak (f at wi = wo = n), and within FLOAT32_REL of that floor below it.

@@ -46,7 +46,7 @@ ALIASES = {"crs2": "GN_CRS2_LM", "mlsl": "G_MLSL_LDS", "direct": "GN_DIRECT_L",
            "bobyqa": "LN_BOBYQA", "sbplx": "LN_SBPLX", "lbfgs": "LD_LBFGS"}
 DEFAULT = "GN_CRS2_LM+LN_BOBYQA"
 # Per-model defaults where a measurement favours another choice; none so far. In `kescl bench
-# --fit` on a 33,424-sample satin capture (BENCHMARKS.md) the default was the quickest to 1 % of
+# fit` on a 33,424-sample satin capture (BENCHMARKS.md) the default was the quickest to 1 % of
 # the best loss for ggx-aniso and second of nine for ward-aniso (MLSL + BOBYQA led), every
 # choice ended within 1e-6 (relative) of the same loss, and the SBPLX pairings were slow.
 DEFAULT_PER_MODEL: dict[str, str] = {}

@@ -15,13 +15,12 @@ What is skipped, and why it is safe:
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.models.base import Model
+from kescl.tables import IsoTable  # noqa: F401  (re-exported: the table type's home is kescl.tables)
 
 # Rotations averaged over [0, pi). The study in BENCHMARKS.md
 # (examples/azimuth_convergence.py) shows the example models converged to the
@@ -29,19 +28,6 @@ from kescl.models.base import Model
 # that margin for lobes twice as narrow as the satin preset's.
 DEFAULT_AZIMUTHS = 64
 CELLS_PER_LAUNCH = 1 << 18
-
-
-@dataclass
-class IsoTable:
-    """An isotropic half/difference table: rgb (n_th, n_td, n_pd, 3) in 1/sr, valid mask."""
-
-    rgb: np.ndarray
-    valid: np.ndarray
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        return self.valid.shape
 
 
 def azimuth_angles(n_azimuth: int) -> np.ndarray:

@@ -25,7 +25,7 @@ skipped and why it is safe:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
@@ -33,66 +33,11 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.models.base import Model
+from kescl.tables import (MAX_AXIS, MOONRAY_SHAPE, AnisoTable, aniso_bin_centers,  # noqa: F401
+                          check_shape, phi_d_span)
 
-# MoonRay's default anisotropic table (AnisotropicBsdfTable(reciprocal = true)).
-MOONRAY_SHAPE = (90, 360, 90, 180)
 # The pair list is padded to a multiple of this so PoCL can pick a wide work-group.
 PAIR_PAD = 64
-MAX_AXIS = 65535  # the kernel packs theta_d | phi_d << 16
-
-
-@dataclass
-class AnisoTable:
-    """A 4D half/difference table: rgb (n_th, n_ph, n_td, n_pd, 3) in 1/sr.
-
-    Cells whose wi or wo lie below the horizon hold 0; :attr:`valid` is their
-    (n_th, n_td, n_pd) mask, the same for every phi_h. ``reciprocal`` says the
-    phi_d axis spans [0, pi) (True) or [0, 2 pi) (False).
-    """
-
-    rgb: np.ndarray
-    reciprocal: bool = True
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def shape(self) -> tuple[int, int, int, int]:
-        return tuple(int(n) for n in self.rgb.shape[:4])
-
-    @property
-    def valid(self) -> np.ndarray:
-        th, _, td, pd = aniso_bin_centers(self.shape, self.reciprocal)
-        return geo.above_horizon_mask(th, td, pd)
-
-
-def phi_d_span(reciprocal: bool) -> float:
-    return np.pi if reciprocal else 2.0 * np.pi
-
-
-def aniso_bin_centers(shape=MOONRAY_SHAPE, reciprocal: bool = True):
-    """Per-axis sample angles (radians) of the bins: theta_h, phi_h, theta_d, phi_d."""
-    n_th, n_ph, n_td, n_pd = shape
-    theta_h, theta_d, _ = geo.merl_bin_centers((n_th, n_td, 1))
-    phi_h = (np.arange(n_ph) + 0.5) * (2.0 * np.pi / n_ph)
-    phi_d = (np.arange(n_pd) + 0.5) * (phi_d_span(reciprocal) / n_pd)
-    return theta_h, phi_h, theta_d, phi_d
-
-
-def check_shape(shape, reciprocal: bool = True) -> tuple[int, int, int, int]:
-    """The shape as four ints, or a KesclError saying what is wrong with it."""
-    try:
-        dims = tuple(int(n) for n in shape)
-    except (TypeError, ValueError):
-        raise KesclError(f"an anisotropic table shape is four integers, got {shape!r}.") from None
-    if len(dims) != 4 or any(n < 1 for n in dims):
-        raise KesclError(f"an anisotropic table shape is four positive integers (theta_h, phi_h, "
-                         f"theta_d, phi_d), got {dims}.")
-    if dims[2] > MAX_AXIS or dims[3] > MAX_AXIS:
-        raise KesclError(f"theta_d and phi_d resolutions above {MAX_AXIS} are not supported, got {dims}.")
-    if not reciprocal and dims[3] % 2:
-        raise KesclError(f"a non-reciprocal table spans phi_d over 360 degrees and needs an even "
-                         f"phi_d resolution, got {dims[3]}.")
-    return dims
-
 
 @dataclass(frozen=True)
 class SymmetryPlan:
@@ -252,6 +197,14 @@ def iter_blocks(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
             block = ev.block(i)
             bar.update(ev.distinct_cells(i))
             yield ev, i, block
+
+
+def iter_slabs(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
+               precision: str = "float32", show_progress: bool = True):
+    """Per theta_h bin in file order, an iterator over its phi_h bins (n_td, n_pd, 3): the
+    stream a slab writer (kescl.io.registry's ``write_slabs``) consumes."""
+    for ev, _, block in iter_blocks(model, shape, reciprocal, precision, show_progress):
+        yield ev.bins(block)
 
 
 def symmetry_savings(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True) -> dict:

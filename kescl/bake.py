@@ -136,7 +136,7 @@ def _read_manifest(folder: Path) -> dict | None:
 def _bake_material(mat_path: str, options: dict, folder: Path, digest: str, show_progress: bool) -> dict:
     """Make the tables and the surface fit of one material; returns its manifest."""
     from kescl.fileio import atomic_write
-    from kescl.io.convert import parse_shape
+    from kescl.io.dispatch import parse_shape
     from kescl.models import load_model
     from kescl.usd import fit_surface, write_tables
 

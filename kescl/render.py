@@ -135,17 +135,16 @@ class AnisoTableBRDF:
 
 
 def _table_source(table, where: str):
-    from kescl.tabulate_aniso import AnisoTable
+    from kescl.tables import AnisoTable
 
     return (AnisoTableBRDF if isinstance(table, AnisoTable) else MerlTableBRDF)(table, where)
 
 
 def load_source(source):
-    """A model or a table to render: a Model, a table object, or a path to a model file (.json),
-    an EXR table (.exr), a MERL .binary or an anisotropic table (told apart by their headers)."""
+    """A model or a table to render: a Model, a table object, or a path to a model file (.json)
+    or to a table in any format the registry marks renderable (told apart by content)."""
     from kescl.models import Model
-    from kescl.tabulate import IsoTable
-    from kescl.tabulate_aniso import AnisoTable
+    from kescl.tables import AnisoTable, IsoTable
 
     if isinstance(source, (Model, MerlTableBRDF, AnisoTableBRDF)):
         return source
@@ -154,25 +153,18 @@ def load_source(source):
     path = Path(source)
     if not path.is_file():
         raise KesclError(f"{path}: no such model or table file; check the path.")
-    suffix = path.suffix.lower()
-    if suffix == ".json":
+    if path.suffix.lower() == ".json":
         from kescl.models import load_model
         return load_model(path)
-    if suffix == ".exr":
-        from kescl.io.exr import read_exr_table
-        return _table_source(read_exr_table(path), str(path))
-    from kescl.io.aniso import read_aniso, read_aniso_header
-    from kescl.io.merl import read_merl, read_merl_header
-    try:
-        read_merl_header(path)
-    except KesclError:
-        try:
-            read_aniso_header(path)
-        except KesclError:
-            raise KesclError(f"{path}: neither a model file (.json), an EXR table, a MERL .binary nor "
-                             "an anisotropic table (its header and size match neither).") from None
-        return AnisoTableBRDF(read_aniso(path), str(path))
-    return MerlTableBRDF(read_merl(path), str(path))
+    from kescl.io import registry
+    if not registry.by_suffix(path) and not any(f.sniff(path) for f in registry.FORMATS):
+        raise KesclError(f"{path}: neither a model file (.json) nor a table kescl reads (its content "
+                         f"and extension match none of {', '.join(registry.suffixes())}).")
+    fmt = registry.detect(path)
+    if not fmt.renderable:
+        raise KesclError(f"{path}: a {fmt.title} cannot be rendered; render a model file (.json) or a "
+                         "table.")
+    return _table_source(registry.read_table(path), str(path))
 
 
 # --- geometry (host, float64) -----------------------------------------------------------

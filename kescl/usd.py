@@ -31,7 +31,12 @@ from kescl.models.base import Model
 
 KESCL_SHADER_ID = "kescl_fabric"
 DEFAULT_BAKE_TABLES = ("merl", "exr")
-TABLE_INPUTS = {"merl": "merlTable", "aniso": "anisoTable", "exr": "exrTable", "exr-aniso": "exrAnisoTable"}
+def _table_inputs() -> dict:
+    from kescl.io.registry import usd_inputs
+    return usd_inputs()
+
+
+TABLE_INPUTS = _table_inputs()  # {table kind: input name}, from the format registry
 # MaterialX clamps the anisotropy of standard_surface at 0.98 (mx_roughness_anisotropy).
 MAX_ANISOTROPY = 0.98
 # The fit's direction set: incidence rings x Fibonacci view directions.
@@ -428,35 +433,8 @@ def save_stage(stage, out_path: Path) -> None:
 
 def write_tables(model: Model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "exr"), *,
                  aniso_shape=None, azimuths: int | None = None, show_progress: bool = False) -> dict:
-    """Tabulate ``model`` into ``out_dir/stem.<ext>`` for each kind; returns {kind: path}.
+    """Tabulate ``model`` into ``out_dir`` for each kind; returns {kind: path} (see kescl.io.dispatch)."""
+    from kescl.io.dispatch import write_tables as write
 
-    merl and exr share one isotropic tabulation.
-    """
-    from kescl.io.aniso import write_aniso
-    from kescl.io.exr import write_exr_table
-    from kescl.io.merl import write_merl
-    from kescl.io.convert import tabulate_model
-    from kescl.tabulate import tabulate_iso
-
-    out_dir = Path(out_dir)
-    names = {"merl": f"{stem}.binary", "exr": f"{stem}.exr", "aniso": f"{stem}.bsdf",
-             "exr-aniso": f"{stem}-aniso.exr"}
-    unknown = [k for k in kinds if k not in names]
-    if unknown:
-        raise KesclError(f"unknown table kind(s) {', '.join(unknown)}; choose from {', '.join(names)}.")
-    paths = {k: out_dir / names[k] for k in kinds}
-    if "merl" in kinds or "exr" in kinds:
-        from kescl.tabulate import DEFAULT_AZIMUTHS
-
-        iso = tabulate_iso(model, azimuths or DEFAULT_AZIMUTHS, show_progress=show_progress)
-        if "merl" in kinds:
-            write_merl(paths["merl"], iso)
-        if "exr" in kinds:
-            write_exr_table(paths["exr"], iso)
-    if "aniso" in kinds:
-        write_aniso(paths["aniso"], model, **({"shape": aniso_shape} if aniso_shape else {}),
-                    show_progress=show_progress)
-    if "exr-aniso" in kinds:
-        tabulate_model(model, paths["exr-aniso"], "exr-aniso", shape=aniso_shape,
-                       show_progress=show_progress)
-    return paths
+    return write(model, out_dir, stem, kinds, aniso_shape=aniso_shape, azimuths=azimuths,
+                 show_progress=show_progress)

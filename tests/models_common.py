@@ -55,3 +55,14 @@ def table_rel_err(model, rng, shape=(45, 45, 90), n_azimuth=16, n_cells=2000):
     sel = rng.choice(len(i), min(n_cells, len(i)), replace=False)
     ref = tabulate_iso_reference(model, i[sel], j[sel], k[sel], n_azimuth, shape=shape)
     return rel_err(table.rgb[i[sel], j[sel], k[sel]], ref)
+
+
+def write_aniso(path, model, shape, reciprocal=True, precision="float32", show_progress=False):
+    """Tabulate ``model`` into an anisotropic .bsdf by streaming slabs (as `kescl tabulate`
+    does); returns the symmetry statistics and the file size."""
+    from kescl.io.aniso import aniso_size, write_aniso_slabs
+    from kescl.tabulate_aniso import iter_slabs, symmetry_savings
+
+    write_aniso_slabs(path, shape, reciprocal, iter_slabs(model, shape, reciprocal, precision,
+                                                          show_progress))
+    return {**symmetry_savings(model, shape, reciprocal), "bytes": aniso_size(shape)}

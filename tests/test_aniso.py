@@ -11,9 +11,10 @@ import pytest
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.io.aniso import (HEADER_BYTES, aniso_size, lookup, moonray_indices, read_aniso,
-                            write_aniso, write_aniso_table)
+                            write_aniso_table)
 from kescl.models import model_from_dict
 from kescl.presets import EXAMPLE_FILES, example_model
+from models_common import write_aniso
 from kescl.tabulate_aniso import (MOONRAY_SHAPE, AnisoTable, aniso_bin_centers, cell_directions,
                                   symmetry_plan, symmetry_savings, tabulate_aniso,
                                   tabulate_aniso_reference)
@@ -174,7 +175,7 @@ def damaged(tmp_path, edit):
     (lambda b: b[:12], "too short"),
     (lambda b: b[:-4], "truncated"),
     (lambda b: b + b"\0" * 12, "longer than its header says"),
-    (lambda b: struct.pack("<5i", 2, 4, 0, 4, 1) + b[20:], "not those of an anisotropic table"),
+    (lambda b: struct.pack("<5i", 2, 4, 0, 4, 1) + b[20:], "not all positive"),
     (lambda b: struct.pack("<5i", 2, 4, 2, 4, 7) + b[20:], "reciprocity flag is 7"),
     (lambda b: b[:HEADER_BYTES] + struct.pack("<f", float("nan")) + b[24:], "NaN or Inf"),
     (lambda b: b[:HEADER_BYTES] + struct.pack("<f", -0.5) + b[24:], "negative values"),
@@ -192,8 +193,9 @@ def test_a_merl_file_is_not_read_as_anisotropic(tmp_path):
     from kescl.tabulate import tabulate_iso
 
     path = tmp_path / "t.binary"
-    write_merl(path, tabulate_iso(example_model("kes"), 2, shape=(4, 4, 8), show_progress=False))
-    with pytest.raises(KesclError, match="not those of an anisotropic table|truncated|longer"):
+    write_merl(path, tabulate_iso(example_model("kes"), 2, shape=(4, 4, 8), show_progress=False),
+               nonstandard_size=True)
+    with pytest.raises(KesclError, match="not all positive|truncated|longer"):
         read_aniso(path)
 
 

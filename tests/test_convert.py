@@ -8,8 +8,11 @@ import pytest
 from click.testing import CliRunner
 
 from kescl.cli import main
-from kescl.io.aniso import read_aniso, write_aniso, write_aniso_table
-from kescl.io.convert import anisotropize, convert, isotropize, read_table
+from kescl.io.aniso import read_aniso, write_aniso_table
+from models_common import write_aniso
+from kescl.io.dispatch import convert
+from kescl.io.registry import read_table
+from kescl.tables import anisotropize, isotropize
 from kescl.io.merl import read_merl, write_merl
 from kescl.presets import example_model
 from kescl.tabulate import IsoTable, tabulate_iso
@@ -29,7 +32,8 @@ def run(*args):
 def files(tmp_path):
     model = example_model("kes")
     write_aniso(tmp_path / "a.bsdf", model, ANISO_SHAPE, show_progress=False)
-    write_merl(tmp_path / "m.binary", tabulate_iso(model, 8, shape=ISO_SHAPE, show_progress=False))
+    write_merl(tmp_path / "m.binary", tabulate_iso(model, 8, shape=ISO_SHAPE, show_progress=False),
+               nonstandard_size=True)
     return tmp_path
 
 
@@ -44,7 +48,7 @@ def values(table):
 def test_lossless_chains_are_exact(files, src, chain):
     prev = files / src
     for name in chain:
-        code, out = run("convert", prev, files / name)
+        code, out = run("convert", prev, files / name, "--non-standard-size")
         assert code == 0, out
         prev = files / name
     assert (files / src).read_bytes() == (files / chain[-1]).read_bytes()
@@ -56,6 +60,10 @@ def test_aniso_to_merl_needs_isotropize(files):
     assert "Traceback" not in out and out.count("\n") == 1
     assert not (files / "x.binary").exists()
     code, out = run("convert", files / "a.bsdf", files / "x.binary", "--isotropize")
+    assert code == 1 and "--non-standard-size" in out and "8 x 8 x 12" in out
+    assert not (files / "x.binary").exists()
+    code, out = run("convert", files / "a.bsdf", files / "x.binary", "--isotropize",
+                    "--non-standard-size")
     assert code == 0 and "averaged over 16 phi_h bins" in out
     # EXR holding an anisotropic table is refused the same way
     run("convert", files / "a.bsdf", files / "a.exr")
@@ -79,7 +87,8 @@ def test_isotropic_to_aniso_and_back_is_exact(files):
     merl = read_merl(files / "m.binary")
     for k in range(6):
         np.testing.assert_array_equal(table.rgb[:, k], merl.rgb.astype(np.float32))
-    code, out = run("convert", files / "m.bsdf", files / "back.binary", "--isotropize")
+    code, out = run("convert", files / "m.bsdf", files / "back.binary", "--isotropize",
+                    "--non-standard-size")
     assert code == 0
     assert (files / "back.binary").read_bytes() == (files / "m.binary").read_bytes()
 
@@ -88,7 +97,7 @@ def test_float64_values_need_allow_rounding_for_exr(tmp_path):
     rng = np.random.default_rng(3)
     table = tabulate_iso(example_model("kes"), 4, shape=ISO_SHAPE, show_progress=False)
     noisy = IsoTable(rgb=table.rgb * (1 + 1e-12 * rng.random(table.rgb.shape)), valid=table.valid)
-    write_merl(tmp_path / "f64.binary", noisy)
+    write_merl(tmp_path / "f64.binary", noisy, nonstandard_size=True)
     code, out = run("convert", tmp_path / "f64.binary", tmp_path / "f.exr")
     assert code == 1 and "--allow-rounding" in out
     code, out = run("convert", tmp_path / "f64.binary", tmp_path / "f.exr", "--allow-rounding")
@@ -99,11 +108,11 @@ def test_to_option_and_slices(files):
     code, out = run("convert", files / "a.bsdf", files / "slices.exr", "--to", "slices",
                     "--phi-d", "45,135", "--phi-h", "0,90")
     assert code == 0 and "4 slice(s)" in out
-    code, out = run("convert", files / "a.bsdf", files / "copy.dat", "--to", "aniso")
+    code, out = run("convert", files / "a.bsdf", files / "copy.aniso", "--to", "aniso")
     assert code == 0
-    assert (files / "copy.dat").read_bytes() == (files / "a.bsdf").read_bytes()
+    assert (files / "copy.aniso").read_bytes() == (files / "a.bsdf").read_bytes()
     code, out = run("convert", files / "a.bsdf", files / "x.txt")
-    assert code == 1 and "extension" in out
+    assert code == 1 and "extension" in out and "--to" in out
     code, out = run("convert", files / "missing.bsdf", files / "x.exr")
     assert code == 1 and "no such file" in out
 
@@ -125,7 +134,8 @@ def test_tabulate_writes_every_format(tmp_path):
     assert code == 0, out
     np.testing.assert_allclose(read_table(tmp_path / "a.exr").rgb,
                                tabulate_aniso(model, ANISO_SHAPE).rgb, rtol=2 ** -10)
-    code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "m.binary", "--shape", "8,8,12")
+    code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "m.binary", "--shape", "8,8,12",
+                    "--non-standard-size")
     assert code == 0 and read_merl(tmp_path / "m.binary").shape == ISO_SHAPE
     code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "n.bsdf", "--non-reciprocal",
                     "--shape", "4,8,4,8")
@@ -155,3 +165,70 @@ def test_info_describes_aniso_exr_and_slices(files):
     assert code == 0, out
     assert "anisotropic 4D BRDF table" in out and "(8, 16, 8, 12)" in out
     assert "kescl EXR anisotropic BRDF table" in out and "slice image" in out
+
+
+# --- strict outputs: every case refused with one sentence ---------------------------------
+
+def one_sentence_error(code, out, *words):
+    assert code == 1 and "Traceback" not in out and out.count("\n") == 1, out
+    assert out.rstrip().endswith(".")
+    for w in words:
+        assert w in out, out
+
+
+def test_tabulate_refuses_a_nonstandard_merl_before_computing(tmp_path):
+    code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "small.binary", "--shape", "30,30,60")
+    one_sentence_error(code, out, "90 x 90 x 180", "30 x 30 x 60", "--non-standard-size")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_info_flags_a_nonstandard_merl(files):
+    code, out = run("info", files / "m.binary")
+    assert code == 0 and "NON-STANDARD" in out
+    write_merl(files / "std.binary", tabulate_iso(example_model("kes"), 1, show_progress=False))
+    code, out = run("info", files / "std.binary")
+    assert code == 0 and "(standard)" in out and "NON-STANDARD" not in out
+
+
+def test_slices_must_go_to_an_exr_name(files):
+    code, out = run("convert", files / "a.bsdf", files / "sl.png", "--to", "slices")
+    one_sentence_error(code, out, "sl.png", ".exr")
+    assert not (files / "sl.png").exists()
+
+
+def test_an_extension_that_contradicts_the_format_is_refused(files):
+    code, out = run("convert", files / "a.bsdf", files / "x.binary", "--to", "aniso")
+    one_sentence_error(code, out, ".bsdf or .aniso")
+    code, out = run("tabulate", EXAMPLE, "-o", files / "t.bsdf", "--format", "merl")
+    one_sentence_error(code, out, ".binary")
+
+
+def test_tabulate_hints_name_its_own_option(files):
+    code, out = run("tabulate", EXAMPLE, "-o", files / "t.dat")
+    one_sentence_error(code, out, "--format")
+    assert "--to" not in out
+
+
+def test_content_and_name_must_agree(files):
+    """A MERL file renamed .bsdf is told by its content, and the mismatch is refused."""
+    (files / "renamed.bsdf").write_bytes((files / "m.binary").read_bytes())
+    for cmd in (["info", files / "renamed.bsdf"], ["convert", files / "renamed.bsdf", files / "o.exr"]):
+        code, out = run(*cmd)
+        one_sentence_error(code, out, "renamed.bsdf", "MERL", "rename")
+    (files / "m.dat").write_bytes((files / "m.binary").read_bytes())  # no table suffix: content decides
+    assert isinstance(read_table(files / "m.dat"), IsoTable)
+
+
+def test_moonray_cannot_read_more_than_715_million_cells(tmp_path):
+    code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "nr.bsdf", "--non-reciprocal",
+                    "--shape", "90,360,90,360")
+    one_sentence_error(code, out, "1,049,760,000 cells", "715,827,882", "32-bit")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_render_refuses_a_name_its_container_does_not_match(tmp_path):
+    code, out = run("render", EXAMPLE, "-o", tmp_path / "z.jpg", "--width", "8")
+    one_sentence_error(code, out, "z.jpg", ".png")
+    code, out = run("render", EXAMPLE, "-o", tmp_path / "z.png", "--width", "8", "--exr", tmp_path / "z.tif")
+    one_sentence_error(code, out, "z.tif", ".exr")
+    assert list(tmp_path.iterdir()) == []

@@ -34,9 +34,9 @@ def aniso():
 
 @pytest.mark.parametrize("compression", ["zip", "piz"])
 def test_merl_exr_merl_is_byte_exact(tmp_path, iso, compression):
-    write_merl(tmp_path / "a.binary", iso)
+    write_merl(tmp_path / "a.binary", iso, nonstandard_size=True)
     write_exr_table(tmp_path / "a.exr", read_merl(tmp_path / "a.binary"), compression=compression)
-    write_merl(tmp_path / "b.binary", read_exr_table(tmp_path / "a.exr"))
+    write_merl(tmp_path / "b.binary", read_exr_table(tmp_path / "a.exr"), nonstandard_size=True)
     assert (tmp_path / "a.binary").read_bytes() == (tmp_path / "b.binary").read_bytes()
 
 
@@ -160,7 +160,7 @@ def test_malformed_exr_files_are_refused(tmp_path, iso):
         "version 7": lambda: rewrite(tmp_path, good, lambda h: h.update({"kescl:version": 7})),
         "need 32 x 128": lambda: rewrite(tmp_path, good, lambda h: h.update({"kescl:nThetaD": 8})),
         "missing or not integers": lambda: rewrite(tmp_path, good, lambda h: h.pop("kescl:nPhiD")),
-        "channel(s) B are missing": lambda: rewrite(tmp_path, good, drop="B"),
+        "the channels are G, R": lambda: rewrite(tmp_path, good, drop="B"),
         "NaN or Inf": lambda: rewrite(tmp_path, good, edit_pixels=lambda c: c["R"].__setitem__((3, 3), np.nan)),
         "negative values other than": lambda: rewrite(
             tmp_path, good, edit_pixels=lambda c: c["G"].__setitem__((0, 0), -0.25)),

@@ -117,7 +117,7 @@ def test_writer_leaves_no_partial_file(tmp_path):
     merl.np.ascontiguousarray = fail
     try:
         with pytest.raises(Boom):
-            write_merl(path, bad)
+            write_merl(path, bad, nonstandard_size=True)
     finally:
         merl.np.ascontiguousarray = real
     assert path.read_bytes() == b"old"
@@ -147,7 +147,7 @@ def test_golden_file_bytes(tmp_path):
     np.testing.assert_allclose(planes[0], want_r, rtol=1e-15)
     np.testing.assert_allclose(planes[2, :12], 0.5 * 1500 / 1.66, rtol=1e-15)
     path = tmp_path / "g.binary"
-    write_merl(path, golden_table())
+    write_merl(path, golden_table(), nonstandard_size=True)
     assert path.read_bytes() == raw
     back = read_merl(GOLDEN)
     np.testing.assert_array_equal(back.valid, golden_table().valid)

@@ -76,7 +76,7 @@ def exported(tmp_path_factory):
     out = tmp_path_factory.mktemp("usd")
     model = example_model("kes")
     tables = write_tables(model, out / "tables", "satin", ("exr",))
-    from kescl.io.aniso import write_aniso
+    from models_common import write_aniso
     write_aniso(out / "tables" / "satin.bsdf", model, (4, 8, 4, 8), show_progress=False)
     tables["aniso"] = out / "tables" / "satin.bsdf"
     path = export_material(model, out / "fabric.usda", tables, tint=(0.6, 0.05, 0.05),

@@ -13,6 +13,22 @@ from kescl.errors import KesclError
 from kescl.tabulate import DEFAULT_AZIMUTHS
 
 
+def _tabulation_names() -> list[str]:
+    from kescl.io.registry import tabulations
+    return list(tabulations())
+
+
+def _output_format_names() -> list[str]:
+    from kescl.io.registry import writable
+    return [f.name for f in writable()]
+
+
+def nonstandard_option(command):
+    return click.option("--non-standard-size", "nonstandard_size", is_flag=True,
+                        help="Allow a MERL .binary of another size than 90 x 90 x 180 (MERL readers "
+                             "assume that size; `kescl info` marks such files).")(command)
+
+
 def exr_options(command):
     """--pixel-type and --compression, shared by the commands that write EXR tables."""
     command = click.option("--compression", type=click.Choice(["zip", "piz"]), default="zip",
@@ -25,7 +41,7 @@ def exr_options(command):
 @click.argument("model_file", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Table to write (.binary MERL, .bsdf anisotropic, .exr).")
-@click.option("--format", "fmt", type=click.Choice(["merl", "aniso", "exr", "exr-aniso"]),
+@click.option("--format", "fmt", type=click.Choice(_tabulation_names()),
               default=None, help="Table format; default: from the output's extension "
               "(.exr is the isotropic EXR table; exr-aniso the 4D one).")
 @click.option("--shape", default=None,
@@ -37,9 +53,10 @@ def exr_options(command):
               show_default=True, help="Kernel precision.")
 @click.option("--non-reciprocal", is_flag=True,
               help="Anisotropic table over phi_d in [0, 360) deg (reciprocity flag 0).")
+@nonstandard_option
 @exr_options
-def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal, pixel_type,
-             compression):
+def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal, nonstandard_size,
+             pixel_type, compression):
     """Evaluate MODEL_FILE densely with OpenCL and write a BRDF table.
 
     The MERL table is the canonical 90 theta_h x 90 theta_d x 180 phi_d grid,
@@ -49,24 +66,23 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
     only the cells that symmetry leaves distinct computed. EXR tables are
     described in formats/exr-table.md.
     """
-    from kescl.io.convert import format_of, parse_shape, tabulate_model
+    from kescl.io.dispatch import parse_shape, tabulate_model, tabulation_for
+    from kescl.io.registry import ANISO
     from kescl.models import load_model
 
-    fmt = fmt or format_of(output)
-    if fmt not in ("merl", "aniso", "exr", "exr-aniso"):
-        raise KesclError(f"tabulate writes tables, not '{fmt}'; use a .binary, .bsdf or .exr name.")
-    aniso = fmt in ("aniso", "exr-aniso")
+    _, kind = tabulation_for(output, fmt)
+    aniso = kind == ANISO
     dims = parse_shape(shape, 4 if aniso else 3, "an anisotropic table" if aniso else "an isotropic table")
     model = load_model(model_file)
     click.echo(tabulate_model(model, output, fmt, shape=dims, azimuths=azimuths, precision=precision,
                               reciprocal=not non_reciprocal, pixel_type=pixel_type,
-                              compression=compression))
+                              compression=compression, nonstandard_size=nonstandard_size))
 
 
 @main.command()
 @click.argument("input_path", metavar="IN", type=click.Path(dir_okay=False))
 @click.argument("output_path", metavar="OUT", type=click.Path(dir_okay=False))
-@click.option("--to", type=click.Choice(["merl", "aniso", "exr", "slices"]), default=None,
+@click.option("--to", type=click.Choice(_output_format_names()), default=None,
               help="Output format; default: from OUT's extension (.binary, .bsdf/.aniso, .exr).")
 @click.option("--isotropize", is_flag=True,
               help="Accept averaging an anisotropic table over phi_h to write an isotropic one.")
@@ -79,20 +95,22 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
               help="Slices: comma-separated phi_d angles (deg).")
 @click.option("--phi-h", "phi_h", default="0,45,90,135", show_default=True,
               help="Slices of an anisotropic table: comma-separated phi_h angles (deg).")
+@nonstandard_option
 def convert(input_path, output_path, to, isotropize, allow_rounding, pixel_type, compression,
-            phi_h_bins, phi_d, phi_h):
+            phi_h_bins, phi_d, phi_h, nonstandard_size):
     """Convert a table between MERL .binary, the anisotropic .bsdf and EXR.
 
     Refuses conversions that would lose information unless told: anisotropic to
     MERL averages over the fabric rotation (--isotropize). `--to slices` writes
     theta_d x theta_h pictures at the chosen phi_d (and phi_h) for image viewers.
     """
-    from kescl.io.convert import convert as convert_table
+    from kescl.io.dispatch import convert as convert_table
 
     click.echo(convert_table(input_path, output_path, to, isotropize_ok=isotropize,
                              allow_rounding=allow_rounding, pixel_type=pixel_type,
                              compression=compression, phi_h_bins=phi_h_bins,
-                             phi_d_deg=_angles(phi_d, "--phi-d"), phi_h_deg=_angles(phi_h, "--phi-h")))
+                             phi_d_deg=_angles(phi_d, "--phi-d"), phi_h_deg=_angles(phi_h, "--phi-h"),
+                             nonstandard_size=nonstandard_size))
 
 
 def _angles(text: str, option: str) -> tuple[float, ...]:

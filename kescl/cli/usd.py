@@ -28,7 +28,7 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name):
     """
     from pathlib import Path
 
-    from kescl.io.convert import parse_shape
+    from kescl.io.dispatch import parse_shape
     from kescl.models import load_model
     from kescl.usd import export_material, write_tables
 

@@ -10,51 +10,69 @@ would leak into its interpolated lookups).
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 
 from kescl.errors import KesclError
 from kescl.fileio import atomic_write
-from kescl.io.header import checked_header
-from kescl.models.base import Model
-from kescl.tabulate_aniso import MOONRAY_SHAPE, AnisoTable, check_shape, iter_blocks, symmetry_savings
+from kescl.io.header import checked_header, dims_fit, header_words
+from kescl.tables import AnisoTable, check_shape
 
 HEADER_BYTES = 20
 CELL_BYTES = 12  # three float32
-MAX_CELLS = 1 << 34  # refuse absurd headers (about 200 GB) before mapping anything
+# MoonRay's getFloatCount() is 3 * cells in an int: above this it overflows, so no
+# MoonRay build reads a larger table. kescl writes and reads no larger one either.
+MAX_CELLS = (2**31 - 1) // 3  # 715,827,882 cells, an 8.6 GB file
 # MoonRay's index maps shrink each axis by this so the upper edge stays in range.
 MOONRAY_INDEX_EPSILON = 1e-3
 MOONRAY_HALF_VECTOR_EPSILON = 1e-6  # MoonRay returns black when h_z is below this
 
 
 def aniso_size(shape) -> int:
-    return HEADER_BYTES + CELL_BYTES * int(np.prod(shape, dtype=np.int64))
+    return HEADER_BYTES + CELL_BYTES * math.prod(int(n) for n in shape)
+
+
+def sniff(path: Path) -> bool:
+    """True when the five-word header (flag 0 or 1) and the file's size agree as this format's do."""
+    words = header_words(path, 5)
+    if words is None or words[4] not in (0, 1) or not dims_fit(words[:4], MAX_CELLS):
+        return False
+    return path.stat().st_size == aniso_size(words[:4])
 
 
 def _header(shape, reciprocal: bool) -> bytes:
     return np.asarray(tuple(shape) + (int(bool(reciprocal)),), dtype="<i4").tobytes()
 
 
-def write_aniso(path: str | os.PathLike, model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
-                precision: str = "float32", show_progress: bool = True) -> dict:
-    """Tabulate ``model`` and stream it to ``path`` slab by slab (memory stays bounded).
-
-    Returns what was done: the cell counts of :func:`symmetry_savings` and the file size.
-    """
+def check_moonray_shape(shape, reciprocal: bool, where: str) -> tuple[int, int, int, int]:
+    """The shape, after refusing what MoonRay's reader cannot hold (more than MAX_CELLS cells)."""
     shape = check_shape(shape, reciprocal)
+    cells = math.prod(shape)
+    if cells > MAX_CELLS:
+        raise KesclError(f"{where}: {' x '.join(map(str, shape))} is {cells:,} cells, and MoonRay counts "
+                         f"the table's floats (3 per cell) in a 32-bit int, so it reads at most "
+                         f"{MAX_CELLS:,} cells; choose a smaller --shape.")
+    return shape
+
+
+def write_aniso_slabs(path: str | os.PathLike, shape, reciprocal: bool, slabs: Iterable) -> None:
+    """Stream a table to ``path``: ``slabs`` yields, per theta_h bin in order, an iterable of its
+    phi_h bins (each (n_td, n_pd, 3)), so memory stays bounded whatever the resolution."""
+    shape = check_moonray_shape(shape, reciprocal, str(path))
     with atomic_write(path, "wb") as fh:
         fh.write(_header(shape, reciprocal))
-        for ev, _, block in iter_blocks(model, shape, reciprocal, precision, show_progress):
-            for values in ev.bins(block):
+        for slab in slabs:
+            for values in slab:
                 fh.write(np.ascontiguousarray(values, dtype="<f4").data)
-    return {**symmetry_savings(model, shape, reciprocal), "bytes": aniso_size(shape)}
 
 
 def write_aniso_table(path: str | os.PathLike, table: AnisoTable) -> None:
     """Write an in-memory (or memory-mapped) table, one theta_h slab at a time."""
-    shape = check_shape(table.shape, table.reciprocal)
+    shape = check_moonray_shape(table.shape, table.reciprocal, str(path))
     check_values(table.rgb, str(path))
     with atomic_write(path, "wb") as fh:
         fh.write(_header(shape, table.reciprocal))
@@ -93,6 +111,22 @@ def read_aniso(path: str | os.PathLike) -> AnisoTable:
     rgb = np.memmap(path, dtype="<f4", mode="r", offset=HEADER_BYTES, shape=shape + (3,))
     check_values(rgb, str(path))
     return AnisoTable(rgb=rgb, reciprocal=reciprocal, meta={"format": "aniso", "path": str(path)})
+
+
+def describe(path: Path) -> str:
+    t = read_aniso(path)
+    valid = t.valid
+    lines = [f"{path}: anisotropic 4D BRDF table, MoonRay layout ({path.stat().st_size:,} bytes)",
+             f"  dimensions (theta_h, phi_h, theta_d, phi_d): {t.shape}",
+             f"  reciprocal: {'yes (phi_d over 0..180 deg)' if t.reciprocal else 'no (phi_d over 0..360 deg)'}",
+             f"  cells above the horizon: {int(valid.sum()) * t.shape[1]:,} of {math.prod(t.shape):,}"]
+    # channel statistics over a few phi_h bins: the whole table can be 6 GB
+    ks = np.unique(np.linspace(0, t.shape[1] - 1, min(8, t.shape[1])).astype(int))
+    sample = np.concatenate([np.asarray(t.rgb[:, k])[valid] for k in ks])
+    lines.append(f"  channel statistics over {len(ks)} phi_h bins:")
+    lines += [f"  {name}: min {sample[:, c].min():.4g}, max {sample[:, c].max():.4g}, "
+              f"mean {sample[:, c].mean():.4g} 1/sr" for c, name in enumerate("RGB")]
+    return "\n".join(lines)
 
 
 def moonray_indices(table: AnisoTable, wi, wo):

@@ -1,9 +1,7 @@
-"""Converting between the table formats kescl reads and writes (`kescl convert`).
+"""From a model or a table to a file in any registered format: what ``kescl tabulate``
+and ``kescl convert`` do, dispatched through kescl.io.registry.
 
-Formats: MERL isotropic ``.binary`` (formats/merl.md), the anisotropic 4D
-table ``.bsdf`` / ``.aniso`` (formats/merl-aniso.md) and the EXR table
-``.exr`` (formats/exr-table.md), plus EXR slice images (write only). A
-conversion that would lose information is refused unless the option that
+A conversion that would lose information is refused unless the option that
 accepts the loss is given, and the report says what was lost:
 
 * anisotropic -> isotropic averages over the fabric rotation phi_h (``isotropize``);
@@ -20,70 +18,11 @@ import numpy as np
 
 from kescl import geometry as geo
 from kescl.errors import KesclError
-from kescl.tabulate import IsoTable
-from kescl.tabulate_aniso import AnisoTable, aniso_bin_centers
+from kescl.io import registry
+from kescl.io.registry import ANISO, ISO, WriteOptions
+from kescl.tables import DEFAULT_PHI_H_BINS, AnisoTable, aniso_bin_centers, anisotropize, isotropize
 
-SUFFIXES = {".binary": "merl", ".bsdf": "aniso", ".aniso": "aniso", ".exr": "exr"}
-FORMATS = ("merl", "aniso", "exr", "slices")
-DEFAULT_PHI_H_BINS = 360
-
-
-def format_of(path: str | os.PathLike, to: str | None = None) -> str:
-    """The format named by ``to``, else by the file's suffix."""
-    if to:
-        if to not in FORMATS:
-            raise KesclError(f"unknown table format '{to}'; choose from {', '.join(FORMATS)}.")
-        return to
-    suffix = Path(path).suffix.lower()
-    try:
-        return SUFFIXES[suffix]
-    except KeyError:
-        raise KesclError(f"cannot tell the table format of '{path}' from its extension; use "
-                         f"{', '.join(sorted(SUFFIXES))} or --to.") from None
-
-
-def read_table(path: str | os.PathLike):
-    """Any table kescl reads, by suffix: an IsoTable or an AnisoTable."""
-    from kescl.io.aniso import read_aniso
-    from kescl.io.exr import read_exr_table
-    from kescl.io.merl import read_merl
-
-    fmt = format_of(path)
-    if not Path(path).exists():
-        raise KesclError(f"{path}: no such file.")
-    return {"merl": read_merl, "aniso": read_aniso, "exr": read_exr_table}[fmt](path)
-
-
-def isotropize(table: AnisoTable) -> IsoTable:
-    """The rotation average of an anisotropic table (midpoint rule over its phi_h bins).
-
-    A non-reciprocal table's phi_d and phi_d + pi halves are averaged too, so the
-    result spans phi_d over [0, pi) as the MERL format does.
-    """
-    n_th, _, n_td, n_pd = table.shape
-    n_iso = n_pd if table.reciprocal else n_pd // 2
-    rgb = np.empty((n_th, n_td, n_iso, 3))
-    for i, slab in enumerate(table.rgb):  # one theta_h slab at a time (tables are mapped)
-        mean = np.asarray(slab, dtype=np.float64).mean(axis=0)
-        rgb[i] = mean if table.reciprocal else 0.5 * (mean[:, :n_iso] + mean[:, n_iso:])
-    th, td, pd = geo.merl_bin_centers((n_th, n_td, n_iso))
-    valid = geo.above_horizon_mask(th, td, pd)
-    rgb[~valid] = 0.0
-    meta = {**table.meta, "isotropized_from": table.meta.get("path", "anisotropic table")}
-    return IsoTable(rgb=rgb, valid=valid, meta=meta)
-
-
-def anisotropize(table: IsoTable, n_phi_h: int = DEFAULT_PHI_H_BINS) -> AnisoTable:
-    """An isotropic table as a (reciprocal) anisotropic one: the same at every phi_h.
-
-    The result is a read-only broadcast view, so it costs no memory until written.
-    """
-    if n_phi_h < 1:
-        raise KesclError(f"--phi-h-bins must be at least 1, got {n_phi_h}.")
-    n_th, n_td, n_pd = table.shape
-    rgb = np.where(table.valid[..., None], table.rgb, 0.0).astype(np.float32)
-    view = np.broadcast_to(rgb[:, None], (n_th, n_phi_h, n_td, n_pd, 3))
-    return AnisoTable(rgb=view, reciprocal=True, meta=dict(table.meta))
+EXR_CONTAINERS = ("exr", "slices")  # float32 pixels
 
 
 def _float32_exact(rgb: np.ndarray) -> bool:
@@ -95,62 +34,52 @@ def _float32_exact(rgb: np.ndarray) -> bool:
 def convert(src: str | os.PathLike, dst: str | os.PathLike, to: str | None = None, *,
             isotropize_ok: bool = False, allow_rounding: bool = False, pixel_type: str = "float",
             compression: str = "zip", phi_h_bins: int = DEFAULT_PHI_H_BINS,
-            phi_d_deg=(90.0,), phi_h_deg=(0.0, 45.0, 90.0, 135.0)) -> str:
+            phi_d_deg=(90.0,), phi_h_deg=(0.0, 45.0, 90.0, 135.0),
+            nonstandard_size: bool = False) -> str:
     """Convert table ``src`` to ``dst`` (format by ``to`` or suffix); returns a one-line report."""
-    from kescl.io.aniso import write_aniso_table
-    from kescl.io.exr import write_exr_slices, write_exr_table
-    from kescl.io.merl import write_merl
-
     src, dst = Path(src), Path(dst)
-    out_fmt = format_of(dst, to)
+    out = registry.for_output(dst, to, option="--to")
     if src.resolve() == dst.resolve():
         raise KesclError(f"{dst}: the output would overwrite the input; choose another name.")
-    table = read_table(src)
+    table = registry.read_table(src)
     aniso_in = isinstance(table, AnisoTable)
-    kind = "anisotropic" if aniso_in else "isotropic"
+    kind = ANISO if aniso_in else ISO
     notes = []
 
-    if out_fmt == "merl" and aniso_in:
-        if not isotropize_ok:
-            raise KesclError(f"{src} is anisotropic and a MERL table is isotropic: converting "
-                             "averages the BRDF over the fabric's rotation phi_h, losing the "
-                             "anisotropy; add --isotropize to accept that.")
-        n_phi_h = table.shape[1]
-        table = isotropize(table)
-        notes.append(f"averaged over {n_phi_h} phi_h bins")
-    if out_fmt == "aniso" and not aniso_in:
-        geometric = aniso_bin_centers((table.shape[0], 1) + table.shape[1:])
-        mask = geo.above_horizon_mask(geometric[0], geometric[2], geometric[3])
-        marked = int((mask & ~table.valid).sum())
-        table = anisotropize(table, phi_h_bins)
-        notes.append(f"the isotropic table repeated over {phi_h_bins} phi_h bins")
-        if marked:
-            notes.append(f"{marked:,} cells the source marks invalid above the horizon hold 0")
-    if out_fmt in ("exr", "slices") and pixel_type == "float" and not aniso_in:
+    if kind not in out.holds:  # the only one-kind formats today: MERL (iso) and aniso (4D)
+        if aniso_in:
+            if not isotropize_ok:
+                raise KesclError(f"{src} is anisotropic and a {out.title} is isotropic: converting "
+                                 "averages the BRDF over the fabric's rotation phi_h, losing the "
+                                 "anisotropy; add --isotropize to accept that.")
+            n_phi_h = table.shape[1]
+            table = isotropize(table)
+            notes.append(f"averaged over {n_phi_h} phi_h bins")
+        else:
+            geometric = aniso_bin_centers((table.shape[0], 1) + table.shape[1:])
+            mask = geo.above_horizon_mask(geometric[0], geometric[2], geometric[3])
+            marked = int((mask & ~table.valid).sum())
+            table = anisotropize(table, phi_h_bins)
+            notes.append(f"the isotropic table repeated over {phi_h_bins} phi_h bins")
+            if marked:
+                notes.append(f"{marked:,} cells the source marks invalid above the horizon hold 0")
+    if out.name in EXR_CONTAINERS and pixel_type == "float" and not aniso_in:
         if not _float32_exact(table.rgb[table.valid]):
             if not allow_rounding:
                 raise KesclError(f"{src} holds float64 values that float32 EXR pixels cannot hold "
                                  "exactly; add --allow-rounding to round them to float32.")
             notes.append("float64 values rounded to float32")
-    if out_fmt in ("exr", "slices") and pixel_type == "half":
+    if out.name in EXR_CONTAINERS and pixel_type == "half":
         notes.append("values rounded to half")
 
-    if out_fmt == "merl":
-        write_merl(dst, table)
-    elif out_fmt == "aniso":
-        write_aniso_table(dst, table)
-    elif out_fmt == "exr":
-        write_exr_table(dst, table, pixel_type, compression)
-    else:
-        parts = write_exr_slices(dst, table, phi_d_deg, phi_h_deg, pixel_type, compression)
-        notes.append(f"{len(parts)} slice(s): {'; '.join(parts)}")
+    opts = WriteOptions(pixel_type=pixel_type, compression=compression,
+                        nonstandard_size=nonstandard_size, phi_d_deg=tuple(phi_d_deg),
+                        phi_h_deg=tuple(phi_h_deg))
+    out.write(dst, table, opts)
+    notes += opts.notes
     shape = "x".join(map(str, table.shape))
-    report = f"wrote {dst} ({out_fmt}, {shape}) from {src} ({kind})"
+    report = f"wrote {dst} ({out.name}, {shape}) from {src} ({kind})"
     return report + (": " + ", ".join(notes) if notes else "")
-
-
-
-TABULATE_FORMATS = ("merl", "aniso", "exr", "exr-aniso")
 
 
 def parse_shape(text: str | None, n: int, what: str):
@@ -166,42 +95,80 @@ def parse_shape(text: str | None, n: int, what: str):
     return dims
 
 
+def tabulation_for(path: str | os.PathLike, name: str | None = None):
+    """(format, table kind) that ``tabulate -o path [--format name]`` writes."""
+    choices = registry.tabulations()
+    if name is None:
+        fmt = registry.for_output(path, None, option="--format")
+        return fmt, fmt.holds[0]
+    if name not in choices:
+        raise KesclError(f"tabulate writes {', '.join(choices)}, not '{name}'.")
+    fmt, kind = choices[name]
+    registry.for_output(path, fmt.name, option="--format")  # the extension must match
+    return fmt, kind
+
+
 def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, shape=None,
                    azimuths: int | None = None, precision: str = "float32", reciprocal: bool = True,
-                   pixel_type: str = "float", compression: str = "zip",
-                   show_progress: bool = True) -> str:
-    """Tabulate ``model`` into ``path`` in format ``fmt`` (default: by suffix); returns a report.
+                   pixel_type: str = "float", compression: str = "zip", nonstandard_size: bool = False,
+                   show_progress: bool = True, iso_table=None) -> str:
+    """Tabulate ``model`` into ``path`` as tabulation ``fmt`` (default: by suffix); returns a report.
 
-    ``merl`` and ``exr`` are isotropic tables (the rotation average over
-    ``azimuths`` turns), ``aniso`` streams the 4D table, ``exr-aniso`` is the
-    4D table as EXR (built in memory: mind the size at full resolution).
+    Isotropic kinds are the rotation average over ``azimuths`` turns (pass
+    ``iso_table`` to reuse one already computed); anisotropic kinds stream the
+    4D table slab by slab to formats that take slabs, and build it in memory
+    for the others (mind the size at full resolution).
     """
-    from kescl.io.aniso import write_aniso
-    from kescl.io.exr import write_exr_table
-    from kescl.io.merl import write_merl
     from kescl.tabulate import DEFAULT_AZIMUTHS, tabulate_iso
-    from kescl.tabulate_aniso import MOONRAY_SHAPE, symmetry_savings, tabulate_aniso
+    from kescl.tabulate_aniso import MOONRAY_SHAPE, iter_slabs, symmetry_savings, tabulate_aniso
 
-    fmt = fmt or format_of(path)
-    if fmt not in TABULATE_FORMATS:
-        raise KesclError(f"tabulate writes {', '.join(TABULATE_FORMATS)}, not '{fmt}'.")
+    out, kind = tabulation_for(path, fmt)
+    opts = WriteOptions(pixel_type=pixel_type, compression=compression,
+                        nonstandard_size=nonstandard_size)
     azimuths = azimuths or DEFAULT_AZIMUTHS
-    if fmt in ("merl", "exr"):
-        table = tabulate_iso(model, azimuths, precision, shape=tuple(shape or geo.MERL_SHAPE),
-                             show_progress=show_progress)
-        if fmt == "merl":
-            write_merl(path, table)
-        else:
-            write_exr_table(path, table, pixel_type, compression)
-        return (f"wrote {path} ({fmt}, isotropic {'x'.join(map(str, table.shape))}, "
+    if kind == ISO:
+        iso_shape = tuple(shape or geo.MERL_SHAPE)
+        if out.precheck:
+            out.precheck(path, iso_shape, True, opts)  # refuse before computing anything
+        table = iso_table if iso_table is not None and shape is None else tabulate_iso(
+            model, azimuths, precision, shape=iso_shape, show_progress=show_progress)
+        out.write(path, table, opts)
+        return (f"wrote {path} ({out.name}, isotropic {'x'.join(map(str, table.shape))}, "
                 f"{int(table.valid.sum()):,} cells above the horizon, {azimuths} rotations averaged)")
     shape = tuple(shape or MOONRAY_SHAPE)
-    if fmt == "aniso":
-        stats = write_aniso(path, model, shape, reciprocal, precision, show_progress)
+    if out.precheck:
+        out.precheck(path, shape, reciprocal, opts)
+    if out.write_slabs:
+        out.write_slabs(path, shape, reciprocal, iter_slabs(model, shape, reciprocal, precision,
+                                                              show_progress), opts)
     else:
-        write_exr_table(path, tabulate_aniso(model, shape, reciprocal, precision, show_progress),
-                        pixel_type, compression)
-        stats = symmetry_savings(model, shape, reciprocal)
-    return (f"wrote {path} ({fmt}, anisotropic {'x'.join(map(str, shape))}, "
+        out.write(path, tabulate_aniso(model, shape, reciprocal, precision, show_progress), opts)
+    stats = symmetry_savings(model, shape, reciprocal)
+    return (f"wrote {path} ({out.name}, anisotropic {'x'.join(map(str, shape))}, "
             f"{stats['computed']:,} of {stats['cells']:,} cells computed "
             f"({100 * stats['fraction']:.1f}%), the rest by symmetry or below the horizon)")
+
+
+def write_tables(model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "exr"), *,
+                 aniso_shape=None, azimuths: int | None = None, show_progress: bool = False) -> dict:
+    """Tabulate ``model`` into ``out_dir`` once per tabulation name in ``kinds``; {name: path}.
+
+    File names come from the registry (stem.binary, stem.exr, stem-aniso.exr, ...);
+    the isotropic kinds share one tabulation.
+    """
+    from kescl.tabulate import DEFAULT_AZIMUTHS, tabulate_iso
+
+    choices = registry.tabulations()
+    unknown = [k for k in kinds if k not in choices]
+    if unknown:
+        raise KesclError(f"unknown table kind(s) {', '.join(unknown)}; choose from {', '.join(choices)}.")
+    out_dir = Path(out_dir)
+    paths = {k: out_dir / choices[k][0].output_name(stem, choices[k][1]) for k in kinds}
+    iso = None
+    if any(choices[k][1] == ISO for k in kinds):
+        iso = tabulate_iso(model, azimuths or DEFAULT_AZIMUTHS, show_progress=show_progress)
+    for k in kinds:
+        fmt, kind = choices[k]
+        tabulate_model(model, paths[k], k, shape=aniso_shape if kind == ANISO else None,
+                       iso_table=iso, show_progress=show_progress)
+    return paths

@@ -16,7 +16,11 @@ a theta_d (x) by theta_h (y) picture of the BRDF with 0 below the horizon.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import math
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +28,7 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.fileio import atomic_write
-from kescl.tabulate import IsoTable
-from kescl.tabulate_aniso import AnisoTable, aniso_bin_centers, check_shape
+from kescl.tables import AnisoTable, IsoTable, aniso_bin_centers, check_shape
 
 FORMAT = "kescl-brdf-table"
 SLICE_FORMAT = "kescl-brdf-slices"
@@ -151,9 +154,49 @@ def _open(path: Path, header_only: bool = False):
     if not ok:
         raise KesclError(f"{path}: not an OpenEXR file (the magic number is missing).")
     try:
-        return OpenEXR.File(str(path), separate_channels=True, header_only=header_only)
+        with _quiet():
+            f = OpenEXR.File(str(path), separate_channels=True, header_only=header_only)
     except Exception as exc:
         raise KesclError(f"{path}: the EXR file cannot be read ({exc}); it is truncated or damaged.") from None
+    if not f.parts:  # the binding reports undecodable scanlines by printing and dropping the part
+        raise KesclError(f"{path}: the EXR file's scanlines cannot be decoded (some are missing or "
+                         "damaged); it is truncated or damaged.")
+    return f
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence what OpenEXR prints (Python's stdout, and the C library's stderr) while it
+    decodes: kescl reports a failure as its own one sentence instead."""
+    sys.stdout.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(io.StringIO()):
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+# The largest EXR table kescl reads: as many cells as MoonRay's anisotropic table
+# holds at most (its reader's 32-bit float count); float32 RGB, 8.6 GB.
+MAX_CELLS = (2**31 - 1) // 3
+
+
+def sniff(path: Path) -> str | None:
+    """The kescl:format of a kescl EXR file (FORMAT or SLICE_FORMAT), else None; never raises."""
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(4) != EXR_MAGIC:
+                return None
+        import OpenEXR
+
+        fmt = OpenEXR.File(str(path), header_only=True).header().get("kescl:format")
+    except Exception:  # a damaged file is simply not recognised; its reader says why
+        return None
+    return fmt if fmt in (FORMAT, SLICE_FORMAT) else None
 
 
 def read_exr_header(path: str | os.PathLike) -> dict:
@@ -167,6 +210,14 @@ def read_exr_header(path: str | os.PathLike) -> dict:
     if header.get("kescl:version") != VERSION:
         raise KesclError(f"{path}: kescl EXR version {header.get('kescl:version')!r} is not supported "
                          f"(this kescl reads version {VERSION}).")
+    if fmt == FORMAT:
+        kind = header.get("kescl:kind")
+        if not isinstance(kind, str) or kind not in AXES:
+            raise KesclError(f"{path}: kescl:kind is {kind!r}, not 'isotropic' or 'anisotropic'.")
+        axes = header.get("kescl:axes")
+        if axes is None or [str(a) for a in axes] != list(AXES[kind]):
+            raise KesclError(f"{path}: kescl:axes is {'missing' if axes is None else repr(axes)}, but "
+                             f"an {kind} kescl table lists its axes as {', '.join(AXES[kind])}.")
     return header
 
 
@@ -177,26 +228,35 @@ def read_exr_table(path: str | os.PathLike):
     if header["kescl:format"] == SLICE_FORMAT:
         raise KesclError(f"{path}: a slice image (kescl:format {SLICE_FORMAT}), made for viewing; "
                          "it does not hold the whole table and cannot be read back as one.")
-    kind = header.get("kescl:kind")
-    if kind not in AXES:
-        raise KesclError(f"{path}: kescl:kind is {kind!r}, not 'isotropic' or 'anisotropic'.")
-    try:
-        shape = tuple(int(header[SIZE_ATTRS[a]]) for a in AXES[kind])
-    except (KeyError, TypeError, ValueError):
+    kind = header["kescl:kind"]
+    sizes = [header.get(SIZE_ATTRS[a]) for a in AXES[kind]]
+    if not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) for n in sizes):
         raise KesclError(f"{path}: the size attributes "
                          f"{', '.join(SIZE_ATTRS[a] for a in AXES[kind])} are missing or not "
-                         "integers.") from None
-    reciprocal = bool(header.get("kescl:reciprocal", 1))
-    if kind == "anisotropic":
-        check_shape(shape, reciprocal)
+                         "integers.")
+    shape = tuple(int(n) for n in sizes)
     if any(n < 1 for n in shape):
         raise KesclError(f"{path}: table dimensions {shape} are not positive.")
+    if math.prod(shape) > MAX_CELLS:
+        raise KesclError(f"{path}: table dimensions {shape} make {math.prod(shape):,} cells, more than "
+                         f"the {MAX_CELLS:,} kescl reads; the header is damaged.")
+    flag = header.get("kescl:reciprocal", 1)
+    if flag not in (0, 1) or isinstance(flag, float):
+        raise KesclError(f"{path}: kescl:reciprocal is {flag!r}, not 0 or 1.")
+    reciprocal = bool(flag)
+    if kind == "anisotropic":
+        check_shape(shape, reciprocal)
+    data_window = header.get("dataWindow")
+    if data_window is not None:
+        (x0, y0), (x1, y1) = (tuple(int(v) for v in corner) for corner in data_window)
+        if (x1 - x0 + 1, y1 - y0 + 1) != (shape[-1], math.prod(shape[:-1])):
+            raise KesclError(f"{path}: the image is {x1 - x0 + 1} x {y1 - y0 + 1} pixels, but "
+                             f"dimensions {shape} need {shape[-1]} x {math.prod(shape[:-1])}.")
     f = _open(path)
     channels = f.channels()
-    missing = [c for c in "RGB" if c not in channels]
-    if missing:
-        raise KesclError(f"{path}: channel(s) {', '.join(missing)} are missing; a kescl table "
-                         "holds R, G and B.")
+    if sorted(channels) != ["B", "G", "R"]:
+        raise KesclError(f"{path}: the channels are {', '.join(sorted(channels)) or 'none'}; a kescl "
+                         "table holds exactly R, G and B.")
     planes = [channels[c].pixels for c in "RGB"]
     expected = (int(np.prod(shape[:-1])), shape[-1])
     if any(p.shape != expected for p in planes):
@@ -212,6 +272,9 @@ def read_exr_table(path: str | os.PathLike):
         if np.any(rgb[~marker] < 0):
             raise KesclError(f"{path}: the table holds negative values other than the "
                              "below-horizon marker (-1 in R, G and B); it is damaged.")
+        if marker.all():
+            raise KesclError(f"{path}: every cell holds the below-horizon marker, so the table has "
+                             "no BRDF value at all; it is damaged or empty.")
         rgb[marker] = 0.0
         return IsoTable(rgb=rgb, valid=~marker, meta=meta)
     if np.any(rgb < 0):
@@ -274,3 +337,30 @@ def write_exr_slices(path: str | os.PathLike, table, phi_d_deg=(90.0,), phi_h_de
     with atomic_write(path, "wb") as fh:
         OpenEXR.File(parts).write(fh)
     return names
+
+
+def slices_note(names: list[str]) -> str:
+    return f"{len(names)} slice(s): {'; '.join(names)}"
+
+
+def describe(path: Path) -> str:
+    """`kescl info` on a kescl EXR table or slice image."""
+    header = read_exr_header(path)
+    if header["kescl:format"] == SLICE_FORMAT:
+        parts = _open(path, header_only=True).parts
+        return "\n".join([f"{path}: kescl EXR slice image ({header.get('kescl:tableKind')} table), "
+                          f"{len(parts)} part(s) of theta_d x theta_h pictures"]
+                         + [f"  {p.name()}: {p.width()} x {p.height()}" for p in parts])
+    t = read_exr_table(path)
+    if header["kescl:kind"] == "isotropic":
+        rgb = t.rgb[t.valid]
+    else:
+        rgb = np.asarray(t.rgb).transpose(0, 2, 3, 1, 4)[t.valid].reshape(-1, 3)
+    lines = [f"{path}: kescl EXR {header['kescl:kind']} BRDF table ({path.stat().st_size:,} bytes, "
+             f"{str(header['compression']).split('.')[-1].split('_')[0]} compression)",
+             f"  dimensions ({', '.join(header['kescl:axes'])}): {t.shape}"]
+    if header.get("kescl:source"):
+        lines.append(f"  source: {header['kescl:source']}")
+    lines += [f"  {name}: min {rgb[:, c].min():.4g}, max {rgb[:, c].max():.4g}, "
+              f"mean {rgb[:, c].mean():.4g} 1/sr" for c, name in enumerate("RGB")]
+    return "\n".join(lines)

@@ -8,7 +8,8 @@
  * MoonRay's shrink eps = 1e-3: i = int(sqrt(theta_h / (pi/2)) (n - eps)),
  * k = int(phi_h / 2 pi (n - eps)), j = int(theta_d / (pi/2) (n - eps)),
  * m = int(phi_d / span (n - eps)), phi_h and phi_d made positive first.
- * A half vector below h_z = 1e-6 reads 0, as in MoonRay.
+ * A half vector below h_z = FLT_EPSILON reads 0, as in MoonRay (its other black
+ * case, |wi + wo|^2 <= 1e-6, needs wi and wo opposite and grazing: not checked here).
  */
 #define ANISO_NODE0 8
 #define ANISO_EPS R(1e-3)
@@ -30,7 +31,7 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
     const uint j = (uint)k_clamp(uj, R(0.0), n_td - R(1.0));
     const uint m = (uint)k_clamp(um, R(0.0), n_pd - R(1.0));
     const uint cell = ANISO_NODE0 + 3u * (m + (uint)n_pd * (j + (uint)n_td * (k + (uint)n_ph * i)));
-    const REAL usable = hz >= R(1e-6) ? R(1.0) : R(0.0);
+    const REAL usable = hz >= R(1.1920929e-7) ? R(1.0) : R(0.0);   /* FLT_EPSILON */
     rgb_t f = { usable * p[cell], usable * p[cell + 1], usable * p[cell + 2] };
     return f;
 }

@@ -19,6 +19,11 @@ from kescl.errors import KesclError
 MOONRAY_SHAPE = (90, 360, 90, 180)
 MAX_AXIS = 65535  # the tabulation kernel packs theta_d | phi_d << 16
 DEFAULT_PHI_H_BINS = 360
+# Where an anisotropic bin's value is sampled (formats/merl-aniso.md): at its lower
+# edge, where MoonRay's writer puts it and its interpolating lookups expect it (the
+# default), or at its centre, where a constant (nearest-bin) lookup is best.
+LOWER_EDGE, CENTRE = "lower-edge", "centre"
+SAMPLINGS = (LOWER_EDGE, CENTRE)
 
 
 @dataclass
@@ -40,12 +45,14 @@ class AnisoTable:
 
     Cells whose wi or wo lie below the horizon hold 0; :attr:`valid` is their
     (n_th, n_td, n_pd) mask, the same for every phi_h. ``reciprocal`` says the
-    phi_d axis spans [0, pi) (True) or [0, 2 pi) (False).
+    phi_d axis spans [0, pi) (True) or [0, 2 pi) (False); ``sampling`` says
+    where each bin's value was sampled (LOWER_EDGE or CENTRE).
     """
 
     rgb: np.ndarray
     reciprocal: bool = True
     meta: dict = field(default_factory=dict)
+    sampling: str = LOWER_EDGE
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
@@ -53,7 +60,7 @@ class AnisoTable:
 
     @property
     def valid(self) -> np.ndarray:
-        th, _, td, pd = aniso_bin_centers(self.shape, self.reciprocal)
+        th, _, td, pd = aniso_sample_angles(self.shape, self.reciprocal, self.sampling)
         return geo.above_horizon_mask(th, td, pd)
 
 
@@ -61,13 +68,37 @@ def phi_d_span(reciprocal: bool) -> float:
     return np.pi if reciprocal else 2.0 * np.pi
 
 
-def aniso_bin_centers(shape=MOONRAY_SHAPE, reciprocal: bool = True):
-    """Per-axis sample angles (radians) of the bins: theta_h, phi_h, theta_d, phi_d."""
+def check_sampling(sampling: str) -> str:
+    if sampling not in SAMPLINGS:
+        raise KesclError(f"sampling '{sampling}' is not one of {', '.join(SAMPLINGS)}.")
+    return sampling
+
+
+def aniso_sample_angles(shape=MOONRAY_SHAPE, reciprocal: bool = True, sampling: str = LOWER_EDGE):
+    """Per-axis sample angles (radians) of the bins: theta_h, phi_h, theta_d, phi_d.
+
+    Bin i of n sits at index variable u = i (lower edge) or i + 1/2 (centre), with
+    theta_h = (u / n)^2 pi/2 (the square-root map) and the other axes linear in u.
+    """
     n_th, n_ph, n_td, n_pd = shape
-    theta_h, theta_d, _ = geo.merl_bin_centers((n_th, n_td, 1))
-    phi_h = (np.arange(n_ph) + 0.5) * (2.0 * np.pi / n_ph)
-    phi_d = (np.arange(n_pd) + 0.5) * (phi_d_span(reciprocal) / n_pd)
+    offset = 0.5 if check_sampling(sampling) == CENTRE else 0.0
+    theta_h = ((np.arange(n_th) + offset) / n_th) ** 2 * (0.5 * np.pi)
+    phi_h = (np.arange(n_ph) + offset) * (2.0 * np.pi / n_ph)
+    theta_d = (np.arange(n_td) + offset) * (0.5 * np.pi / n_td)
+    phi_d = (np.arange(n_pd) + offset) * (phi_d_span(reciprocal) / n_pd)
     return theta_h, phi_h, theta_d, phi_d
+
+
+def aniso_bin_centers(shape=MOONRAY_SHAPE, reciprocal: bool = True):
+    """The bin centres (the CENTRE sampling's angles)."""
+    return aniso_sample_angles(shape, reciprocal, CENTRE)
+
+
+def mirror_index(n: int, sampling: str) -> np.ndarray:
+    """Bin k's image under angle -> -angle (mod the axis' period): n - 1 - k for centres,
+    (n - k) mod n for lower edges."""
+    k = np.arange(n)
+    return n - 1 - k if sampling == CENTRE else (n - k) % n
 
 
 def check_shape(shape, reciprocal: bool = True) -> tuple[int, int, int, int]:
@@ -87,11 +118,27 @@ def check_shape(shape, reciprocal: bool = True) -> tuple[int, int, int, int]:
     return dims
 
 
+def to_centres(rgb: np.ndarray, periodic_last: bool = True) -> np.ndarray:
+    """Lower-edge samples (theta_h, theta_d, phi_d, 3) resampled at the bin centres by
+    MoonRay's own linear interpolation: halfway to the next sample on each axis, the
+    next clamped on theta_h and theta_d and wrapped on phi_d, as its lookup does."""
+    out = rgb
+    for axis in range(3):
+        nxt = np.roll(out, -1, axis=axis)
+        if axis < 2 or not periodic_last:
+            last = [slice(None)] * out.ndim
+            last[axis] = slice(-1, None)
+            nxt[tuple(last)] = out[tuple(last)]
+        out = 0.5 * (out + nxt)
+    return out
+
+
 def isotropize(table: AnisoTable) -> IsoTable:
     """The rotation average of an anisotropic table (midpoint rule over its phi_h bins).
 
     A non-reciprocal table's phi_d and phi_d + pi halves are averaged too, so the
-    result spans phi_d over [0, pi) as the MERL format does.
+    result spans phi_d over [0, pi) as the MERL format does. A lower-edge table is
+    resampled at the bin centres the MERL format uses (:func:`to_centres`).
     """
     n_th, _, n_td, n_pd = table.shape
     n_iso = n_pd if table.reciprocal else n_pd // 2
@@ -99,6 +146,8 @@ def isotropize(table: AnisoTable) -> IsoTable:
     for i, slab in enumerate(table.rgb):  # one theta_h slab at a time (tables are mapped)
         mean = np.asarray(slab, dtype=np.float64).mean(axis=0)
         rgb[i] = mean if table.reciprocal else 0.5 * (mean[:, :n_iso] + mean[:, n_iso:])
+    if table.sampling == LOWER_EDGE:
+        rgb = to_centres(rgb)
     th, td, pd = geo.merl_bin_centers((n_th, n_td, n_iso))
     valid = geo.above_horizon_mask(th, td, pd)
     rgb[~valid] = 0.0
@@ -109,11 +158,12 @@ def isotropize(table: AnisoTable) -> IsoTable:
 def anisotropize(table: IsoTable, n_phi_h: int = DEFAULT_PHI_H_BINS) -> AnisoTable:
     """An isotropic table as a (reciprocal) anisotropic one: the same at every phi_h.
 
-    The result is a read-only broadcast view, so it costs no memory until written.
+    The result is a read-only broadcast view, so it costs no memory until written;
+    its samples stay where the MERL table's are, at the bin centres.
     """
     if n_phi_h < 1:
         raise KesclError(f"--phi-h-bins must be at least 1, got {n_phi_h}.")
     n_th, n_td, n_pd = table.shape
     rgb = np.where(table.valid[..., None], table.rgb, 0.0).astype(np.float32)
     view = np.broadcast_to(rgb[:, None], (n_th, n_phi_h, n_td, n_pd, 3))
-    return AnisoTable(rgb=view, reciprocal=True, meta=dict(table.meta))
+    return AnisoTable(rgb=view, reciprocal=True, meta=dict(table.meta), sampling=CENTRE)

@@ -3,9 +3,10 @@
 The grid is MoonRay's anisotropic BSDF table (spec: formats/merl-aniso.md):
 theta_h (square-root mapped, as MERL) x phi_h over [0, 2 pi) x theta_d x phi_d
 over [0, pi) when the table is reciprocal (the default) or [0, 2 pi). Every bin
-is sampled at its centre, which looks back up into its own bin through both
-MoonRay's and kescl's index maps (the lower edge, MoonRay's own sampling
-point, drops one bin low through the reader's 1e-3 index shrink).
+is sampled at its lower edge by default, where MoonRay's own writer samples and
+where its interpolating lookups (linear in phi_h, quadrilinear) put the
+sample; ``sampling=CENTRE`` samples bin centres instead, best for a constant
+(nearest-bin) lookup (formats/merl-aniso.md compares the two).
 
 The work is done one theta_h slab at a time (that is the file's slowest axis),
 so memory stays bounded whatever the resolution. Within a slab, what is
@@ -20,7 +21,8 @@ skipped and why it is safe:
   phi_h -> phi_h + pi, so half the phi_h bins are copies;
 * mirror symmetry about the weft when the model has it (rho_45 = rho_135,
   ``model.mirror_symmetric``): (phi_h, phi_d) -> (-phi_h, -phi_d), so half of
-  what is left are copies with phi_d reversed.
+  what is left are copies with phi_d mirrored (bin m <-> n - 1 - m for
+  centres, (n - m) mod n for lower edges).
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.models.base import Model
-from kescl.tables import (MAX_AXIS, MOONRAY_SHAPE, AnisoTable, aniso_bin_centers,  # noqa: F401
-                          check_shape, phi_d_span)
+from kescl.tables import (LOWER_EDGE, MAX_AXIS, MOONRAY_SHAPE, AnisoTable,  # noqa: F401
+                          aniso_bin_centers, aniso_sample_angles, check_shape, mirror_index,
+                          phi_d_span)
 
 # The pair list is padded to a multiple of this so PoCL can pick a wide work-group.
 PAIR_PAD = 64
@@ -43,7 +46,8 @@ PAIR_PAD = 64
 class SymmetryPlan:
     """Which phi_h bins are computed, and where every bin's values come from.
 
-    Bin k of a slab is ``computed[source[k]]``, with phi_d reversed where ``flip[k]``.
+    Bin k of a slab is ``computed[source[k]]``, with phi_d mirrored where ``flip[k]``:
+    its phi_d bin m holds the source's bin ``phi_d_mirror[m]`` (phi_d -> -phi_d).
     ``phi_d_computed`` is how many leading phi_d bins the kernel evaluates (the
     rest follow by reciprocity in a non-reciprocal table).
     """
@@ -52,27 +56,30 @@ class SymmetryPlan:
     source: np.ndarray
     flip: np.ndarray
     phi_d_computed: int
+    phi_d_mirror: np.ndarray
 
     def fraction(self, n_ph: int, n_pd: int) -> float:
         return len(self.computed) * self.phi_d_computed / (n_ph * n_pd)
 
 
-def symmetry_plan(model: Model, shape, reciprocal: bool = True) -> SymmetryPlan:
+def symmetry_plan(model: Model, shape, reciprocal: bool = True,
+                  sampling: str = LOWER_EDGE) -> SymmetryPlan:
     """The phi_h / phi_d bins a slab needs computed, given the model's symmetries."""
     _, n_ph, _, n_pd = check_shape(shape, reciprocal)
     two_fold = model.two_fold_symmetric and n_ph % 2 == 0
     mirror = bool(model.mirror_symmetric)
     half = n_ph // 2
-    # The symmetry group acting on phi_h bins (bin centres map onto bin centres):
-    # identity, the 180-degree turn k -> k + n/2, the mirror k -> n - 1 - k
-    # (phi_d reversed) and their product.
+    phi_h_mirror = mirror_index(n_ph, sampling)
+    # The symmetry group acting on phi_h bins (sample points map onto sample points):
+    # identity, the 180-degree turn k -> k + n/2, the mirror phi_h -> -phi_h
+    # (phi_d -> -phi_d too) and their product.
     ops = [(lambda k: k, False)]
     if two_fold:
         ops.append((lambda k: (k + half) % n_ph, False))
     if mirror:
-        ops.append((lambda k: n_ph - 1 - k, True))
+        ops.append((lambda k: phi_h_mirror[k], True))
     if two_fold and mirror:
-        ops.append((lambda k: n_ph - 1 - (k + half) % n_ph, True))
+        ops.append((lambda k: phi_h_mirror[(k + half) % n_ph], True))
     k = np.arange(n_ph)
     images = np.stack([op(k) for op, _ in ops])               # (n_ops, n_ph)
     flips = np.array([f for _, f in ops])
@@ -84,7 +91,8 @@ def symmetry_plan(model: Model, shape, reciprocal: bool = True) -> SymmetryPlan:
     computed = np.unique(rep)
     source = np.searchsorted(computed, rep)
     phi_d_computed = n_pd if reciprocal else n_pd // 2
-    return SymmetryPlan(computed=computed, source=source, flip=flip, phi_d_computed=phi_d_computed)
+    return SymmetryPlan(computed=computed, source=source, flip=flip, phi_d_computed=phi_d_computed,
+                        phi_d_mirror=mirror_index(n_pd, sampling))
 
 
 def _horizon_pairs(theta_h: float, theta_d: np.ndarray, phi_d: np.ndarray):
@@ -101,7 +109,8 @@ class SlabEvaluator:
     which is what keeps the streaming writer's memory small.
     """
 
-    def __init__(self, model: Model, shape, reciprocal: bool, precision: str):
+    def __init__(self, model: Model, shape, reciprocal: bool, precision: str,
+                 sampling: str = LOWER_EDGE):
         import pyopencl as cl
 
         from kescl.cl.context import get_context, get_queue, program_for
@@ -109,8 +118,8 @@ class SlabEvaluator:
         self.model = model
         self.dtype = np.float64 if precision == "float64" else np.float32
         self.shape = shape
-        self.plan = symmetry_plan(model, shape, reciprocal)
-        self.theta_h, phi_h, theta_d, phi_d = aniso_bin_centers(shape, reciprocal)
+        self.plan = symmetry_plan(model, shape, reciprocal, sampling)
+        self.theta_h, phi_h, theta_d, phi_d = aniso_sample_angles(shape, reciprocal, sampling)
         self.theta_d, self.phi_d_computed = theta_d, phi_d[: self.plan.phi_d_computed]
         self.ctx, self.q = get_context(), get_queue()
         self.kernel = cl.Kernel(program_for(type(model), precision == "float64"), "tabulate_aniso")
@@ -161,9 +170,10 @@ class SlabEvaluator:
 
     def bins(self, block: np.ndarray) -> Iterator[np.ndarray]:
         """The slab's phi_h bins in order, each (n_td, n_pd, 3), from its computed block."""
+        mirrored = self.plan.phi_d_mirror
         for src, flip in zip(self.plan.source, self.plan.flip):
-            # mirror: phi_d bin m holds what bin n_pd - 1 - m of the source holds
-            yield block[src, :, ::-1] if flip else block[src]
+            # mirror: phi_d bin m holds what bin phi_d_mirror[m] of the source holds
+            yield block[src][:, mirrored] if flip else block[src]
 
     def slab(self, i: int) -> np.ndarray:
         """Slab i as a new (n_ph, n_td, n_pd, 3) array."""
@@ -184,12 +194,12 @@ def check_block(block: np.ndarray, i: int, model: Model) -> None:
 
 
 def iter_blocks(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
-                precision: str = "float32", show_progress: bool = True):
+                precision: str = "float32", show_progress: bool = True, sampling: str = LOWER_EDGE):
     """Yield (evaluator, i, block) for every theta_h index i (see :class:`SlabEvaluator`)."""
     from kescl.progress import progress
 
     shape = check_shape(shape, reciprocal)
-    ev = SlabEvaluator(model, shape, reciprocal, precision)
+    ev = SlabEvaluator(model, shape, reciprocal, precision, sampling)
     total = sum(ev.distinct_cells(i) for i in range(shape[0]))
     with progress(total=total, desc=f"aniso {model.name}", unit="cell", unit_scale=True,
                   enabled=show_progress) as bar:
@@ -200,18 +210,19 @@ def iter_blocks(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
 
 
 def iter_slabs(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
-               precision: str = "float32", show_progress: bool = True):
+               precision: str = "float32", show_progress: bool = True, sampling: str = LOWER_EDGE):
     """Per theta_h bin in file order, an iterator over its phi_h bins (n_td, n_pd, 3): the
     stream a slab writer (kescl.io.registry's ``write_slabs``) consumes."""
-    for ev, _, block in iter_blocks(model, shape, reciprocal, precision, show_progress):
+    for ev, _, block in iter_blocks(model, shape, reciprocal, precision, show_progress, sampling):
         yield ev.bins(block)
 
 
-def symmetry_savings(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True) -> dict:
+def symmetry_savings(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
+                     sampling: str = LOWER_EDGE) -> dict:
     """How many cells the writer evaluates, against the full table (for reports)."""
     shape = check_shape(shape, reciprocal)
-    plan = symmetry_plan(model, shape, reciprocal)
-    th, _, td, pd = aniso_bin_centers(shape, reciprocal)
+    plan = symmetry_plan(model, shape, reciprocal, sampling)
+    th, _, td, pd = aniso_sample_angles(shape, reciprocal, sampling)
     above = int(geo.above_horizon_mask(th, td, pd[: plan.phi_d_computed]).sum())
     total = int(np.prod(shape))
     computed = above * len(plan.computed)
@@ -220,29 +231,31 @@ def symmetry_savings(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True)
 
 
 def tabulate_aniso(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
-                   precision: str = "float32", show_progress: bool = False) -> AnisoTable:
+                   precision: str = "float32", show_progress: bool = False,
+                   sampling: str = LOWER_EDGE) -> AnisoTable:
     """The whole table in memory (small shapes; the file writer streams instead)."""
     shape = check_shape(shape, reciprocal)
     dtype = np.float64 if precision == "float64" else np.float32
     rgb = np.empty(shape + (3,), dtype=dtype)
-    for ev, i, block in iter_blocks(model, shape, reciprocal, precision, show_progress):
+    for ev, i, block in iter_blocks(model, shape, reciprocal, precision, show_progress, sampling):
         for k, values in enumerate(ev.bins(block)):
             rgb[i, k] = values
     meta = {"model": model.name, "precision": precision,
             "mirror_symmetric": bool(model.mirror_symmetric)}
-    return AnisoTable(rgb=rgb, reciprocal=reciprocal, meta=meta)
+    return AnisoTable(rgb=rgb, reciprocal=reciprocal, meta=meta, sampling=sampling)
 
 
-def cell_directions(i, k, j, m, shape=MOONRAY_SHAPE, reciprocal: bool = True):
+def cell_directions(i, k, j, m, shape=MOONRAY_SHAPE, reciprocal: bool = True,
+                    sampling: str = LOWER_EDGE):
     """(wi, wo) (N, 3) at the sample points of bins (theta_h i, phi_h k, theta_d j, phi_d m)."""
-    th, ph, td, pd = aniso_bin_centers(shape, reciprocal)
+    th, ph, td, pd = aniso_sample_angles(shape, reciprocal, sampling)
     return geo.half_diff_to_dirs(th[np.asarray(i)], ph[np.asarray(k)], td[np.asarray(j)], pd[np.asarray(m)])
 
 
 def tabulate_aniso_reference(model: Model, i, k, j, m, shape=MOONRAY_SHAPE,
-                             reciprocal: bool = True) -> np.ndarray:
+                             reciprocal: bool = True, sampling: str = LOWER_EDGE) -> np.ndarray:
     """float64 NumPy reference of table cells (i, k, j, m): (N, 3) in 1/sr, 0 below the horizon."""
-    wi, wo = cell_directions(i, k, j, m, shape, reciprocal)
+    wi, wo = cell_directions(i, k, j, m, shape, reciprocal, sampling)
     f = model.reference(wi.reshape(-1, 3), wo.reshape(-1, 3))
     up = (wi[..., 2] > 0) & (wo[..., 2] > 0)
     return np.where(up.reshape(-1, 1), f, 0.0)

@@ -15,6 +15,7 @@ from kescl.io.aniso import (HEADER_BYTES, aniso_size, lookup, moonray_indices, r
 from kescl.models import model_from_dict
 from kescl.presets import EXAMPLE_FILES, example_model
 from models_common import write_aniso
+from kescl.tables import CENTRE, LOWER_EDGE, SAMPLINGS
 from kescl.tabulate_aniso import (MOONRAY_SHAPE, AnisoTable, aniso_bin_centers, cell_directions,
                                   symmetry_plan, symmetry_savings, tabulate_aniso,
                                   tabulate_aniso_reference)
@@ -34,9 +35,10 @@ def all_cells(shape):
     return [a.ravel() for a in np.meshgrid(*[np.arange(n) for n in shape], indexing="ij")]
 
 
-def assert_matches_reference(values, model, shape, reciprocal=True):
+def assert_matches_reference(values, model, shape, reciprocal=True, sampling=LOWER_EDGE):
     """values (n_cells, 3) in C order against the reference at every cell's sample directions."""
-    ref = tabulate_aniso_reference(model, *all_cells(shape), shape=shape, reciprocal=reciprocal)
+    ref = tabulate_aniso_reference(model, *all_cells(shape), shape=shape, reciprocal=reciprocal,
+                                   sampling=sampling)
     floor = 1e-6 * ref.max()
     big = ref > floor
     rel = np.abs(values - ref)[big] / ref[big]
@@ -75,19 +77,24 @@ def test_every_example_is_finite_positive_and_zero_below_the_horizon(name):
                                       lambda: example_model("ggx-aniso")],
                          ids=["kes-mirror", "kes-twill", "ggx-aniso"])
 @pytest.mark.parametrize("reciprocal", [True, False])
-def test_symmetry_filled_cells_equal_the_model(model_fn, reciprocal):
-    """Copied cells (2-fold turn, mirror, reciprocity) hold what the model gives there."""
+@pytest.mark.parametrize("sampling", SAMPLINGS)
+def test_symmetry_filled_cells_equal_the_model(model_fn, reciprocal, sampling):
+    """Copied cells (2-fold turn, mirror, reciprocity) hold what the model gives there,
+    for both sample conventions (their mirror maps differ: n - 1 - k vs (n - k) mod n)."""
     model = model_fn()
-    table = tabulate_aniso(model, SHAPE, reciprocal=reciprocal)
-    assert_matches_reference(table.rgb.reshape(-1, 3).astype(np.float64), model, SHAPE, reciprocal)
+    table = tabulate_aniso(model, SHAPE, reciprocal=reciprocal, sampling=sampling)
+    assert_matches_reference(table.rgb.reshape(-1, 3).astype(np.float64), model, SHAPE, reciprocal,
+                             sampling)
 
 
 def test_symmetry_skips_what_it_should():
     n_ph, n_pd = MOONRAY_SHAPE[1], MOONRAY_SHAPE[3]
-    assert len(symmetry_plan(example_model("kes"), MOONRAY_SHAPE).computed) == n_ph // 4
+    assert len(symmetry_plan(example_model("kes"), MOONRAY_SHAPE, sampling=CENTRE).computed) == n_ph // 4
+    # lower edges: phi_h = 0 and 90 deg are their own mirror images, one more orbit
+    assert len(symmetry_plan(example_model("kes"), MOONRAY_SHAPE).computed) == n_ph // 4 + 1
     assert len(symmetry_plan(twill(), MOONRAY_SHAPE).computed) == n_ph // 2
     odd = (4, 7, 4, 6)
-    plan = symmetry_plan(example_model("kes"), odd)   # no 2-fold skip without an even phi_h axis
+    plan = symmetry_plan(example_model("kes"), odd, sampling=CENTRE)  # no 2-fold skip: odd phi_h
     assert len(plan.computed) == 4 and plan.flip.sum() == 3
     non_recip = symmetry_plan(twill(), MOONRAY_SHAPE, reciprocal=False)
     assert non_recip.phi_d_computed == n_pd // 2
@@ -105,11 +112,11 @@ def test_float64_kernel_agrees_to_1e_10():
 
 @pytest.mark.parametrize("reciprocal", [True, False])
 def test_moonray_lookup_at_bin_centres_returns_the_bin(reciprocal):
-    """MoonRay's index maps send every bin's sample directions back to that bin."""
+    """MoonRay's index maps send every bin's centre directions back to that bin."""
     model = twill()
-    table = tabulate_aniso(model, SHAPE, reciprocal=reciprocal)
+    table = tabulate_aniso(model, SHAPE, reciprocal=reciprocal, sampling=CENTRE)
     cells = all_cells(SHAPE)
-    wi, wo = cell_directions(*cells, shape=SHAPE, reciprocal=reciprocal)
+    wi, wo = cell_directions(*cells, shape=SHAPE, reciprocal=reciprocal, sampling=CENTRE)
     (i, k, j, m), usable = moonray_indices(table, wi, wo)
     assert usable.all()
     for got, want in zip((i, k, j, m), cells):
@@ -118,11 +125,71 @@ def test_moonray_lookup_at_bin_centres_returns_the_bin(reciprocal):
 
 
 def test_moonray_lower_edges_drop_a_bin():
-    """Why kescl samples bin centres: MoonRay's own sampling point looks up the bin below."""
+    """A constant lookup at MoonRay's own sampling point reads the bin below (its 1e-3 shrink);
+    its interpolating lookups put sample i at index i exactly, which is what they want."""
     n = 90
     lower_edge = (np.arange(1, n) / n) ** 2 * (0.5 * np.pi)  # MoonRay's getThetaH(i)
     index = (np.sqrt(lower_edge / (0.5 * np.pi)) * (n - 1e-3)).astype(int)
     assert np.all(index == np.arange(1, n) - 1)
+
+
+def test_interpolated_lookup_is_at_least_as_accurate_as_constant():
+    """On a lower-edge table (the .bsdf default) MoonRay's interpolating lookups beat its
+    constant one at random pairs; on a centre table quadrilinear would be the worst."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "acc", Path(__file__).parent.parent / "examples" / "moonray_lookup_accuracy.py")
+    acc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(acc)
+    err = acc.lookup_errors(example_model("kes"), (32, 64, 32, 32), n_pairs=3000)
+    lower = {interp: err[LOWER_EDGE, interp][0] for interp in ("constant", "linear-phi-h", "quadrilinear")}
+    assert lower["quadrilinear"] <= lower["linear-phi-h"] <= lower["constant"], lower
+    assert lower["quadrilinear"] < 0.25 * lower["constant"], lower
+    assert err[CENTRE, "quadrilinear"][0] > err[CENTRE, "constant"][0]  # why the default moved
+
+
+def test_quadrilinear_lookup_at_sample_points_returns_the_sample():
+    """MoonRay's interpolation weights put lower-edge sample i at index i: a lookup at a
+    sample point's own directions gives its value back (within the 1e-3 shrink)."""
+    model = twill()
+    table = tabulate_aniso(model, SHAPE)
+    i, k, j, m = (a[::7] for a in all_cells(SHAPE))
+    inner = (i > 0) & (j > 0) & (i < SHAPE[0] - 1) & (j < SHAPE[2] - 1) & (k > 0) & (m > 0)
+    i, k, j, m = i[inner], k[inner], j[inner], m[inner]
+    wi, wo = cell_directions(i, k, j, m, shape=SHAPE)
+    got = lookup(table, wi, wo, "quadrilinear")
+    want = table.rgb[i, k, j, m].astype(np.float64)
+    assert np.median(np.abs(got - want) / np.maximum(want, 1e-6)) < 0.02
+
+
+def test_lookup_black_rule_is_moonrays():
+    """Black when |wi + wo|^2 <= 1e-6 or h_z < FLT_EPSILON, usable just above."""
+    table = AnisoTable(rgb=np.ones(SHAPE + (3,), np.float32))
+    eps = float(np.finfo(np.float32).eps)
+    def pair(hz):  # a unit half vector with this z, wi = wo = h
+        h = np.array([[np.sqrt(1 - hz * hz), 0.0, hz]])
+        return h, h
+    assert np.all(lookup(table, *pair(0.5 * eps)) == 0)
+    assert np.all(lookup(table, *pair(2.0 * eps)) == 1)
+    wi = np.array([[0.0, 1.0, 0.0]])
+    wo = np.array([[0.0, -1.0, 4e-4]])  # |wi + wo|^2 = 1.6e-7
+    assert np.all(lookup(table, wi, wo, "quadrilinear") == 0)
+
+
+def test_centre_sampling_is_recorded_beside_the_file(tmp_path):
+    from kescl.io.aniso import sidecar_path
+
+    centre = tabulate_aniso(twill(), SHAPE, sampling=CENTRE)
+    path = tmp_path / "c.bsdf"
+    write_aniso_table(path, centre)
+    assert sidecar_path(path).exists() and read_aniso(path).sampling == CENTRE
+    write_aniso_table(path, tabulate_aniso(twill(), SHAPE))   # lower edges: the record goes
+    assert not sidecar_path(path).exists() and read_aniso(path).sampling == LOWER_EDGE
+    sidecar_path(path).write_text("{not json")
+    with pytest.raises(KesclError, match="not a kescl sampling record"):
+        read_aniso(path)
 
 
 def test_lookup_returns_black_for_a_half_vector_below_the_surface():

@@ -72,11 +72,22 @@ def test_aniso_to_merl_needs_isotropize(files):
 
 
 def test_isotropized_table_is_the_rotation_average(files):
-    """16 phi_h bins over 360 deg = tabulate_iso's 8 midpoint rotations over 180 deg."""
-    iso = isotropize(read_aniso(files / "a.bsdf"))
-    direct = tabulate_iso(example_model("kes"), 8, shape=(8, 8, 12), show_progress=False)
+    """16 phi_h bins over 360 deg = tabulate_iso's 8 midpoint rotations over 180 deg (centre
+    sampling); a lower-edge table is resampled to the centres by linear interpolation."""
+    from kescl.tables import CENTRE
+
+    model = example_model("kes")
+    iso = isotropize(tabulate_aniso(model, ANISO_SHAPE, sampling=CENTRE))
+    direct = tabulate_iso(model, 8, shape=(8, 8, 12), show_progress=False)
     np.testing.assert_array_equal(iso.valid, direct.valid)
     np.testing.assert_allclose(iso.rgb, direct.rgb, rtol=2e-6, atol=1e-12)
+    fine = (32, 64, 32, 48)  # interpolation error shrinks with the bins
+    resampled = isotropize(tabulate_aniso(model, fine))
+    ref = tabulate_iso(model, 32, shape=(32, 32, 48), show_progress=False)
+    # (the grazing theta_d spike of the last bin cannot be interpolated, so the median)
+    seen = ref.valid[..., None] & (ref.rgb > 0)
+    rel = np.abs(resampled.rgb - ref.rgb)[seen] / ref.rgb[seen]
+    assert np.median(rel) < 0.03, np.median(rel)
 
 
 def test_isotropic_to_aniso_and_back_is_exact(files):
@@ -120,7 +131,7 @@ def test_to_option_and_slices(files):
 def test_tabulate_writes_every_format(tmp_path):
     model = example_model("kes")
     code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "t.bsdf", "--shape", "8,16,8,12")
-    assert code == 0 and "18.8%" in out
+    assert code == 0 and "lower edges" in out and "26.6%" in out
     write_aniso(tmp_path / "lib.bsdf", model, ANISO_SHAPE, show_progress=False)
     assert (tmp_path / "t.bsdf").read_bytes() == (tmp_path / "lib.bsdf").read_bytes()
     code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "t.exr", "--shape", "8,8,12",
@@ -134,6 +145,12 @@ def test_tabulate_writes_every_format(tmp_path):
     assert code == 0, out
     np.testing.assert_allclose(read_table(tmp_path / "a.exr").rgb,
                                tabulate_aniso(model, ANISO_SHAPE).rgb, rtol=2 ** -10)
+    assert read_table(tmp_path / "a.exr").sampling == "lower-edge"
+    code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "c.bsdf", "--shape", "8,16,8,12",
+                    "--sampling", "centre")
+    assert code == 0 and "centres" in out and read_table(tmp_path / "c.bsdf").sampling == "centre"
+    code, out = run("convert", tmp_path / "c.bsdf", tmp_path / "c.exr")
+    assert code == 0 and read_table(tmp_path / "c.exr").sampling == "centre"
     code, out = run("tabulate", EXAMPLE, "-o", tmp_path / "m.binary", "--shape", "8,8,12",
                     "--non-standard-size")
     assert code == 0 and read_merl(tmp_path / "m.binary").shape == ISO_SHAPE

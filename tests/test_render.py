@@ -293,7 +293,9 @@ def satin_merl():
 @pytest.fixture(scope="module")
 def small_aniso():
     from kescl.tabulate_aniso import tabulate_aniso
-    return tabulate_aniso(example_model("kes"), shape=(32, 48, 32, 24), show_progress=False)
+    # centres: the renderer's table lookup is MoonRay's constant (nearest-bin) one
+    return tabulate_aniso(example_model("kes"), shape=(32, 48, 32, 24), show_progress=False,
+                          sampling="centre")
 
 
 def test_merl_lookup_kernel_matches_the_canonical_reader(satin_merl, dir_pairs):
@@ -366,7 +368,7 @@ def test_aniso_table_renders_like_its_model(small_aniso):
     # It is the binning: a table of half the resolution on every axis is about twice as far off
     # (nearest-bin lookup converges at first order).
     from kescl.tabulate_aniso import tabulate_aniso
-    coarse = tabulate_aniso(model, shape=(16, 24, 16, 12), show_progress=False)
+    coarse = tabulate_aniso(model, shape=(16, 24, 16, 12), show_progress=False, sampling="centre")
     coarse_err, _ = _relative_image_error(image(R.AnisoTableBRDF(coarse)), want, renderer.coverage())
     assert 1.6 < coarse_err / mean_err < 2.6, (coarse_err, mean_err)
 

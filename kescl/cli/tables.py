@@ -53,10 +53,15 @@ def exr_options(command):
               show_default=True, help="Kernel precision.")
 @click.option("--non-reciprocal", is_flag=True,
               help="Anisotropic table over phi_d in [0, 360) deg (reciprocity flag 0).")
+@click.option("--sampling", type=click.Choice(["lower-edge", "centre"]), default="lower-edge",
+              show_default=True,
+              help="Anisotropic tables: sample each bin at its lower edge, where MoonRay's "
+                   "interpolating lookups expect it, or at its centre (best for nearest-bin "
+                   "lookups; recorded beside a .bsdf in NAME.bsdf.kescl.json).")
 @nonstandard_option
 @exr_options
-def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal, nonstandard_size,
-             pixel_type, compression):
+def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal, sampling,
+             nonstandard_size, pixel_type, compression):
     """Evaluate MODEL_FILE densely with OpenCL and write a BRDF table.
 
     The MERL table is the canonical 90 theta_h x 90 theta_d x 180 phi_d grid,
@@ -76,7 +81,8 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
     model = load_model(model_file)
     click.echo(tabulate_model(model, output, fmt, shape=dims, azimuths=azimuths, precision=precision,
                               reciprocal=not non_reciprocal, pixel_type=pixel_type,
-                              compression=compression, nonstandard_size=nonstandard_size))
+                              compression=compression, nonstandard_size=nonstandard_size,
+                              sampling=sampling))
 
 
 @main.command()

@@ -20,7 +20,8 @@ from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.io import registry
 from kescl.io.registry import ANISO, ISO, WriteOptions
-from kescl.tables import DEFAULT_PHI_H_BINS, AnisoTable, aniso_bin_centers, anisotropize, isotropize
+from kescl.tables import (DEFAULT_PHI_H_BINS, LOWER_EDGE, AnisoTable, aniso_bin_centers, anisotropize,
+                          check_sampling, isotropize)
 
 EXR_CONTAINERS = ("exr", "slices")  # float32 pixels
 
@@ -52,9 +53,12 @@ def convert(src: str | os.PathLike, dst: str | os.PathLike, to: str | None = Non
                 raise KesclError(f"{src} is anisotropic and a {out.title} is isotropic: converting "
                                  "averages the BRDF over the fabric's rotation phi_h, losing the "
                                  "anisotropy; add --isotropize to accept that.")
-            n_phi_h = table.shape[1]
+            n_phi_h, lower = table.shape[1], table.sampling == LOWER_EDGE
             table = isotropize(table)
             notes.append(f"averaged over {n_phi_h} phi_h bins")
+            if lower:
+                notes.append("resampled from the bins' lower edges to the MERL bin centres by "
+                             "MoonRay's linear interpolation")
         else:
             geometric = aniso_bin_centers((table.shape[0], 1) + table.shape[1:])
             mask = geo.above_horizon_mask(geometric[0], geometric[2], geometric[3])
@@ -111,20 +115,21 @@ def tabulation_for(path: str | os.PathLike, name: str | None = None):
 def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, shape=None,
                    azimuths: int | None = None, precision: str = "float32", reciprocal: bool = True,
                    pixel_type: str = "float", compression: str = "zip", nonstandard_size: bool = False,
-                   show_progress: bool = True, iso_table=None) -> str:
+                   sampling: str = LOWER_EDGE, show_progress: bool = True, iso_table=None) -> str:
     """Tabulate ``model`` into ``path`` as tabulation ``fmt`` (default: by suffix); returns a report.
 
     Isotropic kinds are the rotation average over ``azimuths`` turns (pass
     ``iso_table`` to reuse one already computed); anisotropic kinds stream the
     4D table slab by slab to formats that take slabs, and build it in memory
-    for the others (mind the size at full resolution).
+    for the others (mind the size at full resolution), sampled where ``sampling``
+    says (MoonRay's lower edges by default).
     """
     from kescl.tabulate import DEFAULT_AZIMUTHS, tabulate_iso
     from kescl.tabulate_aniso import MOONRAY_SHAPE, iter_slabs, symmetry_savings, tabulate_aniso
 
     out, kind = tabulation_for(path, fmt)
     opts = WriteOptions(pixel_type=pixel_type, compression=compression,
-                        nonstandard_size=nonstandard_size)
+                        nonstandard_size=nonstandard_size, sampling=check_sampling(sampling))
     azimuths = azimuths or DEFAULT_AZIMUTHS
     if kind == ISO:
         iso_shape = tuple(shape or geo.MERL_SHAPE)
@@ -140,11 +145,13 @@ def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, sh
         out.precheck(path, shape, reciprocal, opts)
     if out.write_slabs:
         out.write_slabs(path, shape, reciprocal, iter_slabs(model, shape, reciprocal, precision,
-                                                              show_progress), opts)
+                                                              show_progress, sampling), opts)
     else:
-        out.write(path, tabulate_aniso(model, shape, reciprocal, precision, show_progress), opts)
-    stats = symmetry_savings(model, shape, reciprocal)
-    return (f"wrote {path} ({out.name}, anisotropic {'x'.join(map(str, shape))}, "
+        out.write(path, tabulate_aniso(model, shape, reciprocal, precision, show_progress, sampling),
+                  opts)
+    stats = symmetry_savings(model, shape, reciprocal, sampling)
+    return (f"wrote {path} ({out.name}, anisotropic {'x'.join(map(str, shape))} sampled at bin "
+            f"{'lower edges' if sampling == LOWER_EDGE else 'centres'}, "
             f"{stats['computed']:,} of {stats['cells']:,} cells computed "
             f"({100 * stats['fraction']:.1f}%), the rest by symmetry or below the horizon)")
 

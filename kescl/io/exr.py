@@ -28,7 +28,8 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.fileio import atomic_write
-from kescl.tables import AnisoTable, IsoTable, aniso_bin_centers, check_shape
+from kescl.tables import (CENTRE, SAMPLINGS, AnisoTable, IsoTable, aniso_sample_angles,
+                          check_shape)
 
 FORMAT = "kescl-brdf-table"
 SLICE_FORMAT = "kescl-brdf-slices"
@@ -65,14 +66,16 @@ def _pixels(values: np.ndarray, pixel_type: str, where: str) -> np.ndarray:
     raise KesclError(f"EXR pixel type '{pixel_type}' is not offered; choose float or half.")
 
 
-def _mapping_attrs(kind: str, reciprocal: bool) -> dict:
+def _mapping_attrs(kind: str, reciprocal: bool, sampling: str = CENTRE) -> dict:
+    # bin i of n sits at index variable u = i + 0.5 (centres) or u = i (lower edges)
+    u = (lambda i: f"({i} + 0.5)") if sampling == CENTRE else (lambda i: i)
     attrs = {
-        "kescl:thetaHMapping": "bin i of n samples theta_h = ((i + 0.5) / n)^2 * 90 deg; a direction "
+        "kescl:thetaHMapping": f"bin i of n samples theta_h = ({u('i')} / n)^2 * 90 deg; a direction "
                                "pair looks up i = floor(sqrt(theta_h / 90 deg) * n) (MERL, MoonRay)",
-        "kescl:thetaDMapping": "bin j of n samples theta_d = (j + 0.5) / n * 90 deg",
-        "kescl:phiDMapping": ("bin m of n samples phi_d = (m + 0.5) / n * 180 deg; phi_d and "
+        "kescl:thetaDMapping": f"bin j of n samples theta_d = {u('j')} / n * 90 deg",
+        "kescl:phiDMapping": (f"bin m of n samples phi_d = {u('m')} / n * 180 deg; phi_d and "
                               "phi_d + 180 deg are the same cell (reciprocity)") if reciprocal else
-                             "bin m of n samples phi_d = (m + 0.5) / n * 360 deg",
+                             f"bin m of n samples phi_d = {u('m')} / n * 360 deg",
         "kescl:halfDiff": "Rusinkiewicz: h = normalize(wi + wo), theta_h = acos(h_z), phi_h = "
                           "atan2(h_y, h_x); d = wi rotated by -phi_h about z, then by -theta_h about "
                           "y; theta_d = acos(d_z), phi_d = atan2(d_y, d_x)",
@@ -81,8 +84,9 @@ def _mapping_attrs(kind: str, reciprocal: bool) -> dict:
         "kescl:reciprocal": int(bool(reciprocal)),
     }
     if kind == "anisotropic":
-        attrs["kescl:phiHMapping"] = ("bin k of n samples phi_h = (k + 0.5) / n * 360 deg, from "
+        attrs["kescl:phiHMapping"] = (f"bin k of n samples phi_h = {u('k')} / n * 360 deg, from "
                                       "the weft toward the warp")
+        attrs["kescl:sampling"] = sampling
     return attrs
 
 
@@ -114,7 +118,7 @@ def table_header(table, pixel_type: str = "float", compression: str = "zip") -> 
                                "0 (cells whose wi or wo is below the surface)"),
         "kescl:spec": "formats/exr-table.md",
         **{SIZE_ATTRS[a]: int(n) for a, n in zip(axes, table.shape)},
-        **_mapping_attrs(kind, reciprocal),
+        **_mapping_attrs(kind, reciprocal, getattr(table, "sampling", CENTRE)),
     }
     source = table.meta.get("model") or table.meta.get("source")
     if source:
@@ -280,7 +284,10 @@ def read_exr_table(path: str | os.PathLike):
     if np.any(rgb < 0):
         raise KesclError(f"{path}: the anisotropic table holds negative values, which no BRDF "
                          "has; it is damaged.")
-    return AnisoTable(rgb=rgb.astype(np.float32), reciprocal=reciprocal, meta=meta)
+    sampling = header.get("kescl:sampling", CENTRE)  # files from before the attribute: centres
+    if sampling not in SAMPLINGS:
+        raise KesclError(f"{path}: kescl:sampling is {sampling!r}, not {' or '.join(SAMPLINGS)}.")
+    return AnisoTable(rgb=rgb.astype(np.float32), reciprocal=reciprocal, meta=meta, sampling=sampling)
 
 
 def _nearest_bin(angle_deg: float, n: int, span_deg: float, what: str) -> int:
@@ -301,7 +308,7 @@ def write_exr_slices(path: str | os.PathLike, table, phi_d_deg=(90.0,), phi_h_de
     kind = table_kind(table)
     reciprocal = table.reciprocal if kind == "anisotropic" else True
     if kind == "anisotropic":
-        th, ph, td, pd = aniso_bin_centers(table.shape, reciprocal)
+        th, ph, td, pd = aniso_sample_angles(table.shape, reciprocal, table.sampling)
     else:
         th, td, pd = geo.merl_bin_centers(table.shape)
         ph, phi_h_deg = None, (None,)
@@ -325,7 +332,7 @@ def write_exr_slices(path: str | os.PathLike, table, phi_d_deg=(90.0,), phi_h_de
                 "kescl:thetaHDeg": [float(x) for x in np.degrees(th)],
                 "kescl:thetaDDeg": [float(x) for x in np.degrees(td)],
                 "kescl:belowHorizon": "0", "kescl:spec": "formats/exr-table.md",
-                **_mapping_attrs(kind, reciprocal),
+                **_mapping_attrs(kind, reciprocal, getattr(table, "sampling", CENTRE)),
             }
             if k is not None:
                 name = f"phi_h={np.degrees(ph[k]):.2f},{name}"

@@ -33,6 +33,7 @@ class WriteOptions:
     pixel_type: str = "float"          # EXR
     compression: str = "zip"           # EXR
     nonstandard_size: bool = False     # MERL: accept a shape other than 90 x 90 x 180
+    sampling: str = "lower-edge"       # anisotropic tables streamed as slabs (kescl.tables.SAMPLINGS)
     phi_d_deg: tuple = (90.0,)         # slices
     phi_h_deg: tuple = (0.0, 45.0, 90.0, 135.0)  # slices
     notes: list = field(default_factory=list)     # what the writer had to say (for the report)
@@ -89,7 +90,8 @@ FORMATS: tuple[Format, ...] = (
            "formats/merl-aniso.md", (ANISO,),
            sniff=lambda p: _aniso().sniff(p), read=lambda p: _aniso().read_aniso(p),
            write=lambda p, t, o: _aniso().write_aniso_table(p, t),
-           write_slabs=lambda p, shape, rec, slabs, o: _aniso().write_aniso_slabs(p, shape, rec, slabs),
+           write_slabs=lambda p, shape, rec, slabs, o: _aniso().write_aniso_slabs(p, shape, rec, slabs,
+                                                                                    o.sampling),
            precheck=lambda p, shape, rec, o: _aniso().check_moonray_shape(shape, rec, str(p)),
            describe=lambda p: _aniso().describe(p),
            usd_inputs={ANISO: "anisoTable"}, renderable=True),

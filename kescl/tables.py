@@ -167,3 +167,28 @@ def anisotropize(table: IsoTable, n_phi_h: int = DEFAULT_PHI_H_BINS) -> AnisoTab
     rgb = np.where(table.valid[..., None], table.rgb, 0.0).astype(np.float32)
     view = np.broadcast_to(rgb[:, None], (n_th, n_phi_h, n_td, n_pd, 3))
     return AnisoTable(rgb=view, reciprocal=True, meta=dict(table.meta), sampling=CENTRE)
+
+
+def table_brdf(table):
+    """The table as a BRDF f(wi, wo) -> (N, 3) in 1/sr: MoonRay's quadrilinear lookup of a
+    lower-edge anisotropic table, its nearest-bin lookup of a centre one, and the nearest bin
+    (the MERL index maps scaled to the table's shape) of an isotropic table."""
+    if isinstance(table, AnisoTable):
+        from kescl.io.aniso import lookup
+
+        interp = "quadrilinear" if table.sampling == LOWER_EDGE else "constant"
+        return lambda wi, wo: lookup(table, wi, wo, interp)
+    n_th, n_td, n_pd = table.shape
+    flat = np.where(table.valid[..., None], table.rgb, 0.0).reshape(-1, 3)
+
+    def f(wi, wo):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            th, _, td, pd = (np.nan_to_num(a) for a in geo.dirs_to_half_diff(wi, wo))
+        pd = np.where(pd < 0, pd + np.pi, pd)
+        i = np.clip((np.sqrt(np.maximum(th, 0) / (0.5 * np.pi)) * n_th).astype(np.int64), 0, n_th - 1)
+        j = np.clip((td / (0.5 * np.pi) * n_td).astype(np.int64), 0, n_td - 1)
+        k = np.clip((pd / np.pi * n_pd).astype(np.int64), 0, n_pd - 1)
+        up = (np.asarray(wi)[:, 2] > 0) & (np.asarray(wo)[:, 2] > 0)
+        return np.where(up[:, None], flat[(i * n_td + j) * n_pd + k], 0.0)
+
+    return f

@@ -249,3 +249,16 @@ def test_render_refuses_a_name_its_container_does_not_match(tmp_path):
     code, out = run("render", EXAMPLE, "-o", tmp_path / "z.png", "--width", "8", "--exr", tmp_path / "z.tif")
     one_sentence_error(code, out, "z.tif", ".exr")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_import_brdf_reads_a_table_into_a_capture(files):
+    """Any table becomes a capture for `kescl fit`: the samples hold the table's own lookup."""
+    from kescl.capture.file import read_capture
+    from kescl.tables import table_brdf
+
+    code, out = run("import-brdf", files / "a.bsdf", "-o", files / "a.capture")
+    assert code == 0, out
+    cap = read_capture(files / "a.capture")
+    assert cap.n > 1000 and cap.meta["source"]["kind"] == "aniso"
+    wi, wo = cap.directions()
+    np.testing.assert_allclose(cap.value, table_brdf(read_aniso(files / "a.bsdf"))(wi, wo), rtol=1e-6)

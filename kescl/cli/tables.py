@@ -126,6 +126,24 @@ def _angles(text: str, option: str) -> tuple[float, ...]:
         raise KesclError(f"{option} '{text}' is not a comma-separated list of angles in degrees.") from None
 
 
+@main.command("import-brdf")
+@click.argument("input_path", metavar="IN", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Capture file to write (NAME.capture).")
+def import_brdf(input_path, output):
+    """Read a measured BRDF or a table into a capture for `kescl fit`.
+
+    IN is any file kescl reads: an RGL tensor file (formats/rgl.md; e.g. an RGB
+    material from the RGL database, read at its own incidence nodes up to 80
+    degrees, where it is exact) or a MERL, anisotropic or EXR table (read at
+    incidence 5..80 degrees and four fabric azimuths); 160 views each.
+    """
+    from kescl.io.dispatch import to_capture
+
+    cap = to_capture(input_path, output)
+    click.echo(f"kescl import-brdf: wrote {output}: {cap.n} samples", err=True)
+
+
 @main.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
 def info(files):

@@ -21,7 +21,7 @@ from kescl.errors import KesclError
 from kescl.io import registry
 from kescl.io.registry import ANISO, ISO, WriteOptions
 from kescl.tables import (DEFAULT_PHI_H_BINS, LOWER_EDGE, AnisoTable, aniso_bin_centers, anisotropize,
-                          check_sampling, isotropize)
+                          check_sampling, isotropize, table_brdf)
 
 EXR_CONTAINERS = ("exr", "slices")  # float32 pixels
 
@@ -44,6 +44,11 @@ def convert(src: str | os.PathLike, dst: str | os.PathLike, to: str | None = Non
         raise KesclError(f"{dst}: the output would overwrite the input; choose another name.")
     table = registry.read_table(src)
     aniso_in = isinstance(table, AnisoTable)
+    if out.write_brdf:  # a format that samples the BRDF where it needs it: the table's lookup
+        out.write_brdf(dst, table_brdf(table), ANISO if aniso_in else ISO, f"kescl table {src.name}")
+        return (f"wrote {dst} ({out.name}, {'anisotropic' if aniso_in else 'isotropic'}) from {src} "
+                f"({ANISO if aniso_in else ISO} table, read by "
+                f"{'quadrilinear' if aniso_in and table.sampling == LOWER_EDGE else 'nearest-bin'} lookup)")
     kind = ANISO if aniso_in else ISO
     notes = []
 
@@ -131,6 +136,11 @@ def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, sh
     opts = WriteOptions(pixel_type=pixel_type, compression=compression,
                         nonstandard_size=nonstandard_size, sampling=check_sampling(sampling))
     azimuths = azimuths or DEFAULT_AZIMUTHS
+    if out.write_brdf:
+        out.write_brdf(path, model_brdf(model, kind == ISO, azimuths, precision), kind,
+                       f"kescl model {model.name}")
+        return (f"wrote {path} ({out.name}, {kind}, sampled from model '{model.name}'"
+                + (f", {azimuths} rotations averaged)" if kind == ISO else ")"))
     if kind == ISO:
         iso_shape = tuple(shape or geo.MERL_SHAPE)
         if out.precheck:
@@ -156,6 +166,29 @@ def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, sh
             f"({100 * stats['fraction']:.1f}%), the rest by symmetry or below the horizon)")
 
 
+def model_brdf(model, isotropic: bool = False, azimuths: int = 64, precision: str = "float64"):
+    """f(wi, wo) -> (N, 3) of a model by its OpenCL kernel; isotropic: the average over
+    ``azimuths`` fabric rotations in [0, pi) (a weave is unchanged by a half turn)."""
+    from kescl.cl.evaluate import evaluate
+    from kescl.tabulate import azimuth_angles
+
+    def f(wi, wo):
+        return evaluate(model, wi, wo, precision)
+
+    if not isotropic:
+        return f
+
+    def f_iso(wi, wo):
+        total = np.zeros((len(wi), 3))
+        for a in azimuth_angles(azimuths):
+            c, s = np.cos(a), np.sin(a)
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            total += f(wi @ rot.T, wo @ rot.T)
+        return total / azimuths
+
+    return f_iso
+
+
 def write_tables(model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "exr"), *,
                  aniso_shape=None, azimuths: int | None = None, show_progress: bool = False) -> dict:
     """Tabulate ``model`` into ``out_dir`` once per tabulation name in ``kinds``; {name: path}.
@@ -179,3 +212,55 @@ def write_tables(model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "e
         tabulate_model(model, paths[k], k, shape=aniso_shape if kind == ANISO else None,
                        iso_table=iso, show_progress=show_progress)
     return paths
+
+
+# --- any readable file into a capture (for `kescl fit`) --------------------------------------
+
+CAPTURE_THETA_MAX = np.radians(80.0)
+CAPTURE_INCIDENCE_DEG = (5.0, 20.0, 35.0, 50.0, 65.0, 80.0)
+CAPTURE_AZIMUTHS_DEG = (0.0, 45.0, 90.0, 135.0)
+CAPTURE_VIEWS = 160
+
+
+def _views(n: int = CAPTURE_VIEWS, theta_max: float = CAPTURE_THETA_MAX) -> np.ndarray:
+    """n view directions on a Fibonacci spiral over the cap within theta_max of the normal."""
+    k = np.arange(n) + 0.5
+    z = 1.0 - k / n * (1.0 - np.cos(theta_max))
+    a = k * np.pi * (3.0 - np.sqrt(5.0))
+    r = np.sqrt(1.0 - z * z)
+    return np.stack([r * np.cos(a), r * np.sin(a), z], axis=1)
+
+
+def to_capture(src: str | os.PathLike, out: str | os.PathLike):
+    """Read any file the registry reads (a measured BRDF or a table) into a capture file:
+    incidence where the file is exact if it says so (``capture_directions``), else rings at
+    5..80 degrees and four fabric azimuths, times CAPTURE_VIEWS views; pairs with a value in
+    every channel are kept. Returns the Capture."""
+    from kescl import geometry as g
+    from kescl.capture.file import Capture, utc_now, write_capture
+    from kescl.fileio import sha256_file
+
+    src = Path(src)
+    fmt = registry.detect(src)
+    if fmt.read_brdf:
+        source = fmt.read_brdf(src)
+        brdf = source.reference
+        incidence = source.capture_directions() if hasattr(source, "capture_directions") else None
+    else:
+        brdf = table_brdf(registry.read_table(src))
+        incidence = None
+    if incidence is None:
+        t, p = np.meshgrid(np.radians(CAPTURE_INCIDENCE_DEG), np.radians(CAPTURE_AZIMUTHS_DEG))
+        incidence = g.sph_to_vec(t.ravel(), p.ravel())
+    views = _views()
+    wi, wo = np.repeat(incidence, len(views), axis=0), np.tile(views, (len(incidence), 1))
+    f = np.asarray(brdf(wi, wo), dtype=np.float64)
+    keep = np.all(f > 0, axis=1) & np.all(np.isfinite(f), axis=1)
+    if not keep.any():
+        raise KesclError(f"{src}: the file reflects nothing at the capture directions.")
+    (ti, pi_), (to, po) = (np.degrees(g.vec_to_sph(w[keep])) for w in (wi, wo))
+    meta = {"source": {"kind": fmt.name, "file": src.name, "sha256": sha256_file(src)},
+            "channels": 3, "created": utc_now()}
+    cap = Capture(meta=meta, theta_i=ti, phi_i=pi_, theta_o=to, phi_o=po, value=f[keep])
+    write_capture(out, cap)
+    return cap

@@ -53,6 +53,9 @@ class Format:
     write: Callable | None = None                  # (path, table, WriteOptions) -> None
     write_slabs: Callable | None = None            # (path, shape, reciprocal, slabs, WriteOptions)
     precheck: Callable | None = None               # (path, shape, reciprocal, WriteOptions): refuse early
+    # Formats that are not half/difference tables sample a BRDF where they need it:
+    write_brdf: Callable | None = None             # (path, brdf(wi, wo) -> (N, 3), kind, description)
+    read_brdf: Callable | None = None              # path -> object with .reference(wi, wo)
     describe: Callable[[Path], str] | None = None  # for `kescl info`
     usd_inputs: dict = field(default_factory=dict)  # table kind -> input name on kescl's shader
     renderable: bool = False                       # `kescl render` can draw a table read from it
@@ -122,17 +125,19 @@ def suffixes() -> list[str]:
 
 
 def by_suffix(path: str | os.PathLike) -> list[Format]:
-    """The formats whose names end like ``path`` (most specific first), default writer first."""
+    """The formats whose names end like ``path``, the longest matching suffix first (so
+    ``x.rgl.bsdf`` names RGL before MoonRay's ``.bsdf``), then in registry order."""
     name = Path(path).name.lower()
-    return [f for f in FORMATS if any(name.endswith(s) for s in f.suffixes)]
+    longest = {f: max((len(s) for s in f.suffixes if name.endswith(s)), default=0) for f in FORMATS}
+    return sorted((f for f in FORMATS if longest[f]), key=lambda f: -longest[f])
 
 
 def readable() -> list[Format]:
-    return [f for f in FORMATS if f.read]
+    return [f for f in FORMATS if f.read or f.read_brdf]
 
 
 def writable() -> list[Format]:
-    return [f for f in FORMATS if f.write or f.write_slabs]
+    return [f for f in FORMATS if f.write or f.write_slabs or f.write_brdf]
 
 
 def tabulations() -> dict[str, tuple[Format, str]]:
@@ -173,6 +178,9 @@ def detect(path: str | os.PathLike) -> Format:
 def read_table(path: str | os.PathLike):
     """Any table kescl reads (an IsoTable or an AnisoTable), by its content."""
     fmt = detect(path)
+    if fmt.read is None and fmt.read_brdf is not None:
+        raise KesclError(f"{path}: a {fmt.title} is not a half/difference table; read it into a "
+                         "capture with `kescl import-brdf` and fit a model to it.")
     if fmt.read is None:
         raise KesclError(f"{path}: a {fmt.title} is made for viewing and cannot be read back as a "
                          f"table ({fmt.spec}).")
@@ -188,14 +196,14 @@ def for_output(path: str | os.PathLike, name: str | None = None, *, option: str 
     """
     if name is not None:
         fmt = get(name)
-        if not (fmt.write or fmt.write_slabs):
+        if fmt not in writable():
             raise KesclError(f"kescl reads {fmt.title} files but does not write them.")
         if fmt not in by_suffix(path):
             raise KesclError(f"{path}: a {fmt.title} is written to a name ending in "
                              f"{' or '.join(fmt.suffixes)}, not '{Path(path).suffix}'; rename the "
                              "output.")
         return fmt
-    named = [f for f in by_suffix(path) if f.write or f.write_slabs]
+    named = [f for f in by_suffix(path) if f in writable()]
     if not named:
         hint = f" or name the format with {option}" if option else ""
         raise KesclError(f"{path}: cannot tell the table format from the extension "

@@ -81,6 +81,11 @@ def _exr():
     return exr
 
 
+def _rgl():
+    from kescl.io import rgl
+    return rgl
+
+
 # Lambdas defer each module's import to its first use (OpenEXR loads only when needed).
 FORMATS: tuple[Format, ...] = (
     Format("merl", "MERL isotropic .binary", (".binary",), "formats/merl.md", (ISO,),
@@ -108,6 +113,10 @@ FORMATS: tuple[Format, ...] = (
            write=lambda p, t, o: o.notes.append(_exr().slices_note(
                _exr().write_exr_slices(p, t, o.phi_d_deg, o.phi_h_deg, o.pixel_type, o.compression))),
            describe=lambda p: _exr().describe(p)),
+    Format("rgl", "measured-BRDF tensor file (RGL format; Mitsuba 3, pbrt-v4)", (".rgl.bsdf", ".bsdf"),
+           "formats/rgl.md", (ANISO, ISO), sniff=lambda p: _rgl().sniff(p),
+           write_brdf=lambda p, brdf, kind, desc: _rgl().write_rgl(p, brdf, kind == ISO, desc),
+           read_brdf=lambda p: _rgl().read_rgl(p), describe=lambda p: _rgl().describe(p)),
 )
 BY_NAME = {f.name: f for f in FORMATS}
 

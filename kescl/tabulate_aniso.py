@@ -3,9 +3,10 @@
 The grid is MoonRay's anisotropic BSDF table (spec: formats/merl-aniso.md):
 theta_h (square-root mapped, as MERL) x phi_h over [0, 2 pi) x theta_d x phi_d
 over [0, pi) when the table is reciprocal (the default) or [0, 2 pi). Every bin
-is sampled at its centre, which looks back up into its own bin through both
-MoonRay's and kescl's index maps (the lower edge, MoonRay's own sampling
-point, drops one bin low through the reader's 1e-3 index shrink).
+is sampled at its lower edge by default, where MoonRay's own writer samples and
+where its interpolating lookups (linear in phi_h, quadrilinear) put the
+sample; ``sampling=CENTRE`` samples bin centres instead, best for a constant
+(nearest-bin) lookup (formats/merl-aniso.md compares the two).
 
 The work is done one theta_h slab at a time (that is the file's slowest axis),
 so memory stays bounded whatever the resolution. Within a slab, what is
@@ -20,12 +21,13 @@ skipped and why it is safe:
   phi_h -> phi_h + pi, so half the phi_h bins are copies;
 * mirror symmetry about the weft when the model has it (rho_45 = rho_135,
   ``model.mirror_symmetric``): (phi_h, phi_d) -> (-phi_h, -phi_d), so half of
-  what is left are copies with phi_d reversed.
+  what is left are copies with phi_d mirrored (bin m <-> n - 1 - m for
+  centres, (n - m) mod n for lower edges).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
@@ -33,72 +35,19 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.models.base import Model
+from kescl.tables import (LOWER_EDGE, MAX_AXIS, MOONRAY_SHAPE, AnisoTable,  # noqa: F401
+                          aniso_bin_centers, aniso_sample_angles, check_shape, mirror_index,
+                          phi_d_span)
 
-# MoonRay's default anisotropic table (AnisotropicBsdfTable(reciprocal = true)).
-MOONRAY_SHAPE = (90, 360, 90, 180)
 # The pair list is padded to a multiple of this so PoCL can pick a wide work-group.
 PAIR_PAD = 64
-MAX_AXIS = 65535  # the kernel packs theta_d | phi_d << 16
-
-
-@dataclass
-class AnisoTable:
-    """A 4D half/difference table: rgb (n_th, n_ph, n_td, n_pd, 3) in 1/sr.
-
-    Cells whose wi or wo lie below the horizon hold 0; :attr:`valid` is their
-    (n_th, n_td, n_pd) mask, the same for every phi_h. ``reciprocal`` says the
-    phi_d axis spans [0, pi) (True) or [0, 2 pi) (False).
-    """
-
-    rgb: np.ndarray
-    reciprocal: bool = True
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def shape(self) -> tuple[int, int, int, int]:
-        return tuple(int(n) for n in self.rgb.shape[:4])
-
-    @property
-    def valid(self) -> np.ndarray:
-        th, _, td, pd = aniso_bin_centers(self.shape, self.reciprocal)
-        return geo.above_horizon_mask(th, td, pd)
-
-
-def phi_d_span(reciprocal: bool) -> float:
-    return np.pi if reciprocal else 2.0 * np.pi
-
-
-def aniso_bin_centers(shape=MOONRAY_SHAPE, reciprocal: bool = True):
-    """Per-axis sample angles (radians) of the bins: theta_h, phi_h, theta_d, phi_d."""
-    n_th, n_ph, n_td, n_pd = shape
-    theta_h, theta_d, _ = geo.merl_bin_centers((n_th, n_td, 1))
-    phi_h = (np.arange(n_ph) + 0.5) * (2.0 * np.pi / n_ph)
-    phi_d = (np.arange(n_pd) + 0.5) * (phi_d_span(reciprocal) / n_pd)
-    return theta_h, phi_h, theta_d, phi_d
-
-
-def check_shape(shape, reciprocal: bool = True) -> tuple[int, int, int, int]:
-    """The shape as four ints, or a KesclError saying what is wrong with it."""
-    try:
-        dims = tuple(int(n) for n in shape)
-    except (TypeError, ValueError):
-        raise KesclError(f"an anisotropic table shape is four integers, got {shape!r}.") from None
-    if len(dims) != 4 or any(n < 1 for n in dims):
-        raise KesclError(f"an anisotropic table shape is four positive integers (theta_h, phi_h, "
-                         f"theta_d, phi_d), got {dims}.")
-    if dims[2] > MAX_AXIS or dims[3] > MAX_AXIS:
-        raise KesclError(f"theta_d and phi_d resolutions above {MAX_AXIS} are not supported, got {dims}.")
-    if not reciprocal and dims[3] % 2:
-        raise KesclError(f"a non-reciprocal table spans phi_d over 360 degrees and needs an even "
-                         f"phi_d resolution, got {dims[3]}.")
-    return dims
-
 
 @dataclass(frozen=True)
 class SymmetryPlan:
     """Which phi_h bins are computed, and where every bin's values come from.
 
-    Bin k of a slab is ``computed[source[k]]``, with phi_d reversed where ``flip[k]``.
+    Bin k of a slab is ``computed[source[k]]``, with phi_d mirrored where ``flip[k]``:
+    its phi_d bin m holds the source's bin ``phi_d_mirror[m]`` (phi_d -> -phi_d).
     ``phi_d_computed`` is how many leading phi_d bins the kernel evaluates (the
     rest follow by reciprocity in a non-reciprocal table).
     """
@@ -107,24 +56,27 @@ class SymmetryPlan:
     source: np.ndarray
     flip: np.ndarray
     phi_d_computed: int
+    phi_d_mirror: np.ndarray
 
 
-def symmetry_plan(model: Model, shape, reciprocal: bool = True) -> SymmetryPlan:
+def symmetry_plan(model: Model, shape, reciprocal: bool = True,
+                  sampling: str = LOWER_EDGE) -> SymmetryPlan:
     """The phi_h / phi_d bins a slab needs computed, given the model's symmetries."""
     _, n_ph, _, n_pd = check_shape(shape, reciprocal)
     two_fold = model.two_fold_symmetric and n_ph % 2 == 0
     mirror = bool(model.mirror_symmetric)
     half = n_ph // 2
-    # The symmetry group acting on phi_h bins (bin centres map onto bin centres):
-    # identity, the 180-degree turn k -> k + n/2, the mirror k -> n - 1 - k
-    # (phi_d reversed) and their product.
+    phi_h_mirror = mirror_index(n_ph, sampling)
+    # The symmetry group acting on phi_h bins (sample points map onto sample points):
+    # identity, the 180-degree turn k -> k + n/2, the mirror phi_h -> -phi_h
+    # (phi_d -> -phi_d too) and their product.
     ops = [(lambda k: k, False)]
     if two_fold:
         ops.append((lambda k: (k + half) % n_ph, False))
     if mirror:
-        ops.append((lambda k: n_ph - 1 - k, True))
+        ops.append((lambda k: phi_h_mirror[k], True))
     if two_fold and mirror:
-        ops.append((lambda k: n_ph - 1 - (k + half) % n_ph, True))
+        ops.append((lambda k: phi_h_mirror[(k + half) % n_ph], True))
     k = np.arange(n_ph)
     images = np.stack([op(k) for op, _ in ops])               # (n_ops, n_ph)
     flips = np.array([f for _, f in ops])
@@ -136,7 +88,8 @@ def symmetry_plan(model: Model, shape, reciprocal: bool = True) -> SymmetryPlan:
     computed = np.unique(rep)
     source = np.searchsorted(computed, rep)
     phi_d_computed = n_pd if reciprocal else n_pd // 2
-    return SymmetryPlan(computed=computed, source=source, flip=flip, phi_d_computed=phi_d_computed)
+    return SymmetryPlan(computed=computed, source=source, flip=flip, phi_d_computed=phi_d_computed,
+                        phi_d_mirror=mirror_index(n_pd, sampling))
 
 
 def _horizon_pairs(theta_h: float, theta_d: np.ndarray, phi_d: np.ndarray):
@@ -153,7 +106,8 @@ class SlabEvaluator:
     which is what keeps the streaming writer's memory small.
     """
 
-    def __init__(self, model: Model, shape, reciprocal: bool, precision: str):
+    def __init__(self, model: Model, shape, reciprocal: bool, precision: str,
+                 sampling: str = LOWER_EDGE):
         import pyopencl as cl
 
         from kescl.cl.context import get_context, get_queue, program_for
@@ -161,8 +115,8 @@ class SlabEvaluator:
         self.model = model
         self.dtype = np.float64 if precision == "float64" else np.float32
         self.shape = shape
-        self.plan = symmetry_plan(model, shape, reciprocal)
-        self.theta_h, phi_h, theta_d, phi_d = aniso_bin_centers(shape, reciprocal)
+        self.plan = symmetry_plan(model, shape, reciprocal, sampling)
+        self.theta_h, phi_h, theta_d, phi_d = aniso_sample_angles(shape, reciprocal, sampling)
         self.theta_d, self.phi_d_computed = theta_d, phi_d[: self.plan.phi_d_computed]
         self.ctx, self.q = get_context(), get_queue()
         self.kernel = cl.Kernel(program_for(model, precision == "float64", specialise=True), "tabulate_aniso")
@@ -213,9 +167,10 @@ class SlabEvaluator:
 
     def bins(self, block: np.ndarray) -> Iterator[np.ndarray]:
         """The slab's phi_h bins in order, each (n_td, n_pd, 3), from its computed block."""
+        mirrored = self.plan.phi_d_mirror
         for src, flip in zip(self.plan.source, self.plan.flip):
-            # mirror: phi_d bin m holds what bin n_pd - 1 - m of the source holds
-            yield block[src, :, ::-1] if flip else block[src]
+            # mirror: phi_d bin m holds what bin phi_d_mirror[m] of the source holds
+            yield block[src][:, mirrored] if flip else block[src]
 
 
 def check_block(block: np.ndarray, i: int, model: Model) -> None:
@@ -232,12 +187,12 @@ def check_block(block: np.ndarray, i: int, model: Model) -> None:
 
 
 def iter_blocks(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
-                precision: str = "float32", show_progress: bool = True):
+                precision: str = "float32", show_progress: bool = True, sampling: str = LOWER_EDGE):
     """Yield (evaluator, i, block) for every theta_h index i (see :class:`SlabEvaluator`)."""
     from kescl.progress import progress
 
     shape = check_shape(shape, reciprocal)
-    ev = SlabEvaluator(model, shape, reciprocal, precision)
+    ev = SlabEvaluator(model, shape, reciprocal, precision, sampling)
     total = sum(ev.distinct_cells(i) for i in range(shape[0]))
     with progress(total=total, desc=f"aniso {model.name}", unit="cell", unit_scale=True,
                   enabled=show_progress) as bar:
@@ -247,11 +202,20 @@ def iter_blocks(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
             yield ev, i, block
 
 
-def symmetry_savings(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True) -> dict:
+def iter_slabs(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
+               precision: str = "float32", show_progress: bool = True, sampling: str = LOWER_EDGE):
+    """Per theta_h bin in file order, an iterator over its phi_h bins (n_td, n_pd, 3): the
+    stream a slab writer (kescl.io.registry's ``write_slabs``) consumes."""
+    for ev, _, block in iter_blocks(model, shape, reciprocal, precision, show_progress, sampling):
+        yield ev.bins(block)
+
+
+def symmetry_savings(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
+                     sampling: str = LOWER_EDGE) -> dict:
     """How many cells the writer evaluates, against the full table (for reports)."""
     shape = check_shape(shape, reciprocal)
-    plan = symmetry_plan(model, shape, reciprocal)
-    th, _, td, pd = aniso_bin_centers(shape, reciprocal)
+    plan = symmetry_plan(model, shape, reciprocal, sampling)
+    th, _, td, pd = aniso_sample_angles(shape, reciprocal, sampling)
     above = int(geo.above_horizon_mask(th, td, pd[: plan.phi_d_computed]).sum())
     total = int(np.prod(shape))
     computed = above * len(plan.computed)
@@ -260,29 +224,31 @@ def symmetry_savings(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True)
 
 
 def tabulate_aniso(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
-                   precision: str = "float32", show_progress: bool = False) -> AnisoTable:
+                   precision: str = "float32", show_progress: bool = False,
+                   sampling: str = LOWER_EDGE) -> AnisoTable:
     """The whole table in memory (small shapes; the file writer streams instead)."""
     shape = check_shape(shape, reciprocal)
     dtype = np.float64 if precision == "float64" else np.float32
     rgb = np.empty(shape + (3,), dtype=dtype)
-    for ev, i, block in iter_blocks(model, shape, reciprocal, precision, show_progress):
+    for ev, i, block in iter_blocks(model, shape, reciprocal, precision, show_progress, sampling):
         for k, values in enumerate(ev.bins(block)):
             rgb[i, k] = values
     meta = {"model": model.name, "precision": precision,
             "mirror_symmetric": bool(model.mirror_symmetric)}
-    return AnisoTable(rgb=rgb, reciprocal=reciprocal, meta=meta)
+    return AnisoTable(rgb=rgb, reciprocal=reciprocal, meta=meta, sampling=sampling)
 
 
-def cell_directions(i, k, j, m, shape=MOONRAY_SHAPE, reciprocal: bool = True):
+def cell_directions(i, k, j, m, shape=MOONRAY_SHAPE, reciprocal: bool = True,
+                    sampling: str = LOWER_EDGE):
     """(wi, wo) (N, 3) at the sample points of bins (theta_h i, phi_h k, theta_d j, phi_d m)."""
-    th, ph, td, pd = aniso_bin_centers(shape, reciprocal)
+    th, ph, td, pd = aniso_sample_angles(shape, reciprocal, sampling)
     return geo.half_diff_to_dirs(th[np.asarray(i)], ph[np.asarray(k)], td[np.asarray(j)], pd[np.asarray(m)])
 
 
 def tabulate_aniso_reference(model: Model, i, k, j, m, shape=MOONRAY_SHAPE,
-                             reciprocal: bool = True) -> np.ndarray:
+                             reciprocal: bool = True, sampling: str = LOWER_EDGE) -> np.ndarray:
     """float64 NumPy reference of table cells (i, k, j, m): (N, 3) in 1/sr, 0 below the horizon."""
-    wi, wo = cell_directions(i, k, j, m, shape, reciprocal)
+    wi, wo = cell_directions(i, k, j, m, shape, reciprocal, sampling)
     f = model.reference(wi.reshape(-1, 3), wo.reshape(-1, 3))
     up = (wi[..., 2] > 0) & (wo[..., 2] > 0)
     return np.where(up.reshape(-1, 1), f, 0.0)

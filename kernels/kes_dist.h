@@ -1,53 +1,72 @@
 /* The extended-KES distribution rho(theta_h, psi = phi_h) shared by kes.cl and
- * kes_microfacet.cl; reference and rules: kescl/models/kes.py.
+ * kes_microfacet.cl; reference and rules: kescl/models/kes.py (KesCurves.rho_at).
  *
- * Packed p: [0] n_nodes (tail nodes included), [1] 1/step (1/rad),
+ * Packed p: [0] n_int, the number of theta_h intervals (tail included),
+ * [1] 1/step (1/rad), [2] 1/sin^2(theta_b) (mirror blend), [3] 1/pole_cap,
  * [4..6] diffuse rgb, [7..9] specular rgb, [10] correction a, [11] correction c,
- * [12] eta, [13] cos floor, then from p[16] six node tables of n_nodes
- * values each (structure of arrays): c0 = 1/rho_0, G, c90 = 1/rho_90, H,
- * pole floor, contrast^b. (An array-of-structs layout let the SLP vectoriser
- * pack each node's six loads, which then stopped PoCL from vectorising the
- * work-item loop: 5x slower.)
+ * [12] eta, [13] cos floor, then from p[16] twenty tables of n_int values
+ * each (structure of arrays): for each curve k = 0, 45, 90, 135 the four
+ * Bernstein coefficients of ln(1/rho_k) (ln Z added for the microfacet form),
+ * then the four of the leaf contrast u^b. (An array-of-structs layout let the
+ * SLP vectoriser pack each interval's loads, which then stopped PoCL from
+ * vectorising the work-item loop: 5x slower.)
  * h is the unit half vector. */
 #define KES_NODE0 16
+#ifdef KESCL_DOUBLE
+#define KES_R_MIN R(1e-150)  /* above sqrt of the smallest normal double */
+#else
+#define KES_R_MIN R(1e-18)   /* above sqrt of the smallest normal float */
+#endif
 
 KINLINE REAL kes_rho(REAL hx, REAL hy, REAL hz, __global const REAL* restrict p)
 {
     const REAL r2 = hx * hx + hy * hy;
     const REAL r = K_SQRT(r2);
     const REAL theta = k_polar_angle(r, k_max(hz, R(0.0)));
-    /* The tail past the last measured node is part of the node tables (host),
-     * so the only transcendental left is the leaf power below: two
-     * same-shaped exp chains would be paired by the SLP vectoriser, which
-     * stops the work-item loop from vectorising. */
-    const REAL nmax = p[0] - R(1.0);
-    const REAL u = k_clamp(theta * p[1], R(0.0), nmax);
-    const int i = (int)k_min(u, nmax - R(1.0));
-    const REAL w = u - (REAL)i;
-    const int n = (int)p[0];
-    __global const REAL* restrict t = p + KES_NODE0 + i;
-#define KES_LERP(k) (t[(k) * n] + w * (t[(k) * n + 1] - t[(k) * n]))
-    const REAL c0 = KES_LERP(0), G = KES_LERP(1), c90 = KES_LERP(2);
-    const REAL H = KES_LERP(3), fl = KES_LERP(4), ub = KES_LERP(5);
-#undef KES_LERP
-    /* cos/sin of psi = phi_h from h. At theta_h = 0 exactly (r2 = 0) phi_h is
-     * undefined and the weight t = 1 switches to the psi-average of (1),
-     * 3/8 c0 + 1/8 G + 3/8 c90; for any r2 >> K_TINY, t vanishes. Branch-free
-     * on purpose: int-valued selects here stopped the loop vectoriser. */
-    const REAL ir2 = R(1.0) / (r2 + K_TINY);
-    const REAL t0 = K_TINY * ir2;
-    const REAL cc = hx * hx * ir2;    /* cos^2 psi */
-    const REAL ss = hy * hy * ir2;    /* sin^2 psi */
-    const REAL cs = hx * hy * ir2;    /* sin psi cos psi */
-    REAL inv = c0 * (cc * cc + R(0.375) * t0) + G * (ss * cc + R(0.125) * t0)
-             + c90 * (ss * ss + R(0.375) * t0) + H * cs;                     /* eq. (1) */
-    inv = k_max(inv, fl);                                                      /* pole rule */
+    const REAL nint = p[0];
+    const REAL u = k_clamp(theta * p[1], R(0.0), nint);
+    const int i = (int)k_min(u, nint - R(1.0));
+    const REAL t = u - (REAL)i, s = R(1.0) - t;
+    /* Bernstein basis: nonnegative products, so each cubic is a sum of
+     * same-signed terms times its coefficients (no cancellation). */
+    const REAL b0 = s * s * s, b1 = R(3.0) * s * s * t, b2 = R(3.0) * s * t * t, b3 = t * t * t;
+    const int n = (int)nint;
+    __global const REAL* restrict q = p + KES_NODE0 + i;
+#define KES_CUBIC(k) (q[(4 * (k)) * n] * b0 + q[(4 * (k) + 1) * n] * b1 \
+                      + q[(4 * (k) + 2) * n] * b2 + q[(4 * (k) + 3) * n] * b3)
+    /* Four same-shaped exp chains would be paired by the SLP vectoriser, which
+     * stops the work-item loop from vectorising; "+ 0 * previous" (kept: no
+     * fast-math, and every e is finite) makes each chain wait for the last. */
+#define KES_AFTER(x, dep) ((x) + R(0.0) * (dep))
+    const REAL e0 = k_exp(KES_CUBIC(0));
+    const REAL e45 = k_exp(KES_AFTER(KES_CUBIC(1), e0));
+    const REAL e90 = k_exp(KES_AFTER(KES_CUBIC(2), e45));
+    const REAL e135 = k_exp(KES_AFTER(KES_CUBIC(3), e90));
+    /* cos/sin of psi = phi_h. Below KES_R_MIN, r2 may have underflowed; there
+     * |hx|, |hy| < KES_R_MIN too, so c, sn stay within [-1, 1] and the blend
+     * weight keep is 0. (A clamp here was paired by the SLP vectoriser.) */
+    const REAL ir = R(1.0) / k_max(r, KES_R_MIN);
+    const REAL c = hx * ir, sn = hy * ir;
+    const REAL pp = c + sn, mm = c - sn;
+    /* Mirror blend: weights -> their psi-average 1/4 as theta_h -> 0,
+     * 1 - beta = x (2 - x), x = min(sin^2 theta_h / sin^2 theta_b, 1). */
+    const REAL x = k_min(r2 * p[2], R(1.0));
+    const REAL keep = x * (R(2.0) - x);
+    const REAL mix = R(0.25) * (R(1.0) - keep);
+    REAL inv = (keep * (c * c * mm * pp) + mix) * e0 + (keep * (c * sn * pp * pp) + mix) * e45
+             + (mix - keep * (sn * sn * mm * pp)) * e90 + (mix - keep * (c * sn * mm * mm)) * e135;  /* eq. (1) */
+    const REAL emin = k_min(k_min(e0, e45), k_min(e90, e135));
+    inv = k_max(inv, emin * p[3]);                                             /* pole rule */
 #ifdef KES_NO_CORRECTION
+#undef KES_CUBIC
     return R(1.0) / inv;  /* a = 0: the host built this variant (kes.py kernel_defines) */
 #else
     /* A runtime "if (a != 0)" here, though uniform, kept the loop scalar. */
-    const REAL sin4 = R(4.0) * cs * (cc - ss);                                 /* sin 4 psi */
-    const REAL leaf = k_pow(sin4 < R(0.0) ? -sin4 : sin4, p[11]);
-    return (R(1.0) + p[10] * ub * leaf) / inv;                                 /* eq. (3) */
+    const REAL ub = KES_CUBIC(4);
+#undef KES_CUBIC
+    const REAL sin4 = R(4.0) * c * sn * mm * pp;                               /* sin 4 psi */
+    const REAL leaf = keep * ub * k_pow(KES_AFTER(sin4 < R(0.0) ? -sin4 : sin4, e135), p[11]);
+    return (R(1.0) + p[10] * leaf) / inv;                                      /* eq. (3) */
 #endif
+#undef KES_AFTER
 }

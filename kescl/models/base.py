@@ -139,8 +139,13 @@ def fresnel_dielectric(c: np.ndarray, eta: float) -> np.ndarray:
 
 
 def half_vector(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """normalize(wi + wo), safe when the sum is tiny (np.linalg.norm squares it and
+    underflows below ~1e-154): scaled by its largest component first. wi = -wo
+    (only possible across the horizon) gives the normal."""
     h = wi + wo
-    return h / np.linalg.norm(h, axis=-1, keepdims=True)
+    big = np.max(np.abs(h), axis=-1, keepdims=True)
+    h = np.where(big > 0, h / np.where(big > 0, big, 1.0), [0.0, 0.0, 1.0])
+    return h / np.sqrt(np.sum(h * h, axis=-1, keepdims=True))
 
 
 INV_PI = 1.0 / math.pi

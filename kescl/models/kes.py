@@ -13,46 +13,65 @@ bias-asymmetry term H that reproduces rho_45 != rho_135):
     H = 1/rho_45 - 1/rho_135                                             (2)
 
 (with rho_45 = rho_135, G is the seed's G' = 4/rho_45 - 1/rho_0 - 1/rho_90).
-Between nodes the reciprocals 1/rho_psi are interpolated linearly in theta_h
-(so (1) holds at every theta_h, and exactly at the four measured orientations).
-psi is the half vector's azimuth phi_h; at theta_h = 0 exactly, where phi_h is
-undefined, the psi-average of (1) is used (3/8 c0 + 1/8 G + 3/8 c90).
+(1) is evaluated as a weighted sum of the four reciprocals e_k = 1/rho_k,
+
+    1/rho(psi) = w_0 e_0 + w_45 e_45 + w_90 e_90 + w_135 e_135,
+    w_0 = c^2 (c-s)(c+s), w_90 = -s^2 (c-s)(c+s),
+    w_45 = c s (c+s)^2,   w_135 = -c s (c-s)^2      (c = cos psi, s = sin psi),
+
+which is (1) and (2) rearranged exactly: every weight is a product of factors
+with small relative error, so no large packed coefficient (G is ~ -1/rho_0 when
+rho_0 is at its 1e-8 floor) cancels, and at a measured orientation three
+weights are exactly 0 and one exactly 1.
 
 Rules kescl adds, each documented in formats/model.md:
 
+* Curves in theta_h: ln e_k is interpolated by a monotone (shape-preserving)
+  cubic, Fritsch-Carlson slopes (harmonic mean of the neighbouring secants, 0
+  at a local extremum, 0 at theta_h = 0 where every curve is even), written
+  per interval in Bernstein form. C1, no overshoot (each interval stays
+  between its two node values), exact at the nodes.
+* Mirror blend: psi = phi_h is undefined at theta_h = 0, so the weights blend
+  toward their psi-average 1/4 (the mean of the four reciprocals) as
+  W_k = (1 - beta) w_k + beta / 4, beta = (1 - sin^2 theta_h / sin^2 theta_b)^2
+  inside theta_b = min(1 degree, step / 2), 0 outside (C1). Outside the blend
+  the curves are reproduced exactly on the specular plane at the nodes.
 * Pole: for strongly anisotropic inputs the right-hand side of (1) can reach
-  zero or go negative between measured orientations. The reciprocal is floored
-  at 1 / (pole_cap * max(rho_0, rho_45, rho_90, rho_135)) at each node, so the
-  interpolant never exceeds pole_cap times the largest measured value there;
-  the four measured values are untouched (pole_cap >= 1). :meth:`KesCurves.poles`
-  reports where the floor is active.
+  zero or go negative between measured orientations. It is floored at
+  min_k e_k / pole_cap = 1 / (pole_cap max_k rho_k) at the same theta_h, so
+  the interpolant never exceeds pole_cap times the largest of the four curves
+  there; the four measured values are untouched (pole_cap >= 1).
+  :meth:`KesCurves.poles` reports the nodes where the floor is active.
 * Tail: beyond the last node theta_L the curves decay by exp(-k step) per node,
   k = max(1 / tail_efold, the mean log-slope of the last two nodes), instead of
-  holding the last value (which diverges near grazing in the paper form): the
-  node tables are extended at the same spacing up to 90 degrees with all four
-  reciprocals multiplied by exp(k m step) at the m-th extra node (so G, H and
-  the anisotropy contrast keep their last shape), and interpolated like any
-  other node.
+  holding the last value (which diverges near grazing in the paper form):
+  extra nodes at the same spacing up to 90 degrees, all four ln e_k raised by
+  k m step at the m-th (so the anisotropy contrast keeps its last shape),
+  interpolated like any other node (so the tail joins the curve C1).
 * Four-leaf correction (seed eq. (3); the printed equation is garbled in the
   source text, this is kescl's reading of it): the KES error is biaxial and
-  four-leafed, so rho is multiplied by 1 + a u(theta_h)^b |sin 4 psi|^c with
-  u = |rho_0 - rho_90| / (rho_0 + rho_90) the curves' anisotropy contrast. It
-  vanishes at the four measured orientations; a >= -0.9 keeps rho positive.
-  The seed's fitted a = 4, b = 0.9, c = 50 lie inside the bounds.
+  four-leafed, so rho is multiplied by 1 + a v(theta_h) (1 - beta) |sin 4 psi|^c
+  with v the same monotone cubic through u^b at the nodes, u = |rho_0 - rho_90|
+  / (rho_0 + rho_90) the curves' anisotropy contrast. b > 0 and c >= 1 (the
+  schema's bounds), so the term vanishes for an isotropic fabric (u = 0, no
+  0^0 = 1) and at the four measured orientations without amplifying rounding
+  (|x|^c with c >= 1 is Lipschitz); a >= -0.9 keeps rho positive.
 
 Forms:
 
-* ``kes`` (seed eq. (6)): f = rho_d / pi + rho_s rho_kes / (cos theta_i cos theta_o),
+* ``kes`` (seed eq. (6)): f = rho_d / pi + rho_s rho_kes / max(cos theta_i cos theta_o, cos_floor),
   with rho_kes = rho(theta_h, psi) * cos(2 theta_h) / 2, the cosine product of the
   specular-plane geometry, so that with rho_d = 0, rho_s = 1 the model returns the
-  measured curves at the measured poses. cos theta_i cos theta_o is floored at
-  COS_FLOOR so grazing pairs stay finite.
+  measured curves at the measured poses. cos_floor (default 1e-4, the paper
+  form) is the grazing cap: raising it makes the table renderable (albedo <= 1).
 * ``kes-microfacet``: the KES distribution as a normalised microfacet NDF,
   D(h) = rho(theta_h, phi_h) / Z with Z = integral of rho cos theta_h over the
-  hemisphere, V-cavity masking G = min(1, 2 h_z cos theta_i / (wi.h),
-  2 h_z cos theta_o / (wo.h)) and dielectric Fresnel:
-  f = rho_d / pi + rho_s F(wi.h) D G / (4 cos theta_i cos theta_o).
-  Reciprocal by construction; with rho_d + rho_s <= 1 its directional albedo is <= 1.
+  hemisphere (by :func:`hemisphere_rule`, which follows the nodes and cusps),
+  V-cavity masking G = min(1, 2 h_z cos theta_i / (wi.h), 2 h_z cos theta_o /
+  (wo.h)) and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
+  cos theta_d = |wi + wo| / 2 (symmetric, so reciprocal bit for bit), the
+  denominator floored at DEN_FLOOR (pairs within ~1e-5 degrees of the horizon)
+  so f stays finite. With rho_d + rho_s <= 1 its directional albedo is <= 1.
 """
 
 from __future__ import annotations
@@ -67,12 +86,13 @@ from kescl.models.base import INV_PI, Model, Param, fresnel_dielectric, half_vec
 
 ORIENTATIONS_DEG = (0, 45, 90, 135)
 CURVE_NAMES = ("rho_0", "rho_45", "rho_90", "rho_135")
-COS_FLOOR = 1e-4  # floor of cos(theta_i) cos(theta_o) in the paper form
-TAIL_INV_MAX = 1e30  # largest reciprocal a tail node may reach
-NODE0 = 16  # packed layout: header slots, then six node tables (c0, G, c90, H, floor, u^b)
-# Quadrature of the microfacet normalisation Z (midpoint rule).
-Z_THETA_STEPS = 1024
-Z_PSI_STEPS = 64
+COS_FLOOR = 1e-4  # default floor of cos(theta_i) cos(theta_o) in the paper form
+DEN_FLOOR = 1e-12  # floor of 4 cos(theta_i) cos(theta_o) in the microfacet form
+LN_TAIL_MAX = math.log(1e30)  # largest ln(1/rho) a tail node may reach (float32 exp stays finite)
+BLEND_MAX_DEG = 1.0  # mirror blend angle theta_b = min(1 degree, step / 2)
+NODE0 = 16  # packed layout: header slots, then N_TABLES tables of one value per interval
+N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of the leaf contrast
+GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
 
 
 def _kes_schema(extra: tuple[Param, ...] = ()) -> tuple[Param, ...]:
@@ -86,8 +106,8 @@ def _kes_schema(extra: tuple[Param, ...] = ()) -> tuple[Param, ...]:
         Param("diffuse", 3, 0.0, 1.0, [0.0, 0.0, 0.0], "Lambertian albedo rho_d, RGB (the seed's dye)"),
         Param("specular", 3, 0.0, 100.0, [1.0, 1.0, 1.0], "specular scale rho_s, RGB"),
         Param("correction_a", 1, -0.9, 20.0, 0.0, "four-leaf correction amplitude a (eq. 3); 0 = off"),
-        Param("correction_b", 1, 0.0, 4.0, 1.0, "four-leaf correction contrast exponent b (eq. 3)"),
-        Param("correction_c", 1, 0.5, 64.0, 2.0, "four-leaf correction leaf sharpness c (eq. 3)"),
+        Param("correction_b", 1, 0.5, 4.0, 1.0, "four-leaf correction contrast exponent b (eq. 3)"),
+        Param("correction_c", 1, 1.0, 64.0, 2.0, "four-leaf correction leaf sharpness c (eq. 3)"),
         Param("pole_cap", 1, 1.0, 100.0, 2.0, "cap of the interpolant, as a multiple of the largest "
               "measured value at that theta_h (pole rule)", fit=False),
         Param("tail_efold_deg", 1, 0.5, 45.0, 5.0, "slowest decay past the last node: one e-fold per "
@@ -96,8 +116,42 @@ def _kes_schema(extra: tuple[Param, ...] = ()) -> tuple[Param, ...]:
     )
 
 
+def monotone_bernstein(y: np.ndarray, dx: float) -> np.ndarray:
+    """Bernstein coefficients (..., 4, n-1) of the C1 monotone cubic through y (..., n).
+
+    Fritsch-Carlson slopes: the harmonic mean of the two neighbouring secants
+    where they agree in sign, else 0; 0 at the first node (the curves are even
+    in theta_h); the last secant at the last node. The harmonic mean is at
+    most twice the smaller secant, so the inner control points y0 + dx m0 / 3,
+    y1 - dx m1 / 3 lie between y0 and y1: the cubic is monotone on every
+    interval and never leaves its node values' range (no overshoot).
+    """
+    d = np.diff(y, axis=-1) / dx
+    m = np.zeros_like(y)
+    a, b = d[..., :-1], d[..., 1:]
+    same = a * b > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m[..., 1:-1] = np.where(same, 2.0 * a * b / np.where(same, a + b, 1.0), 0.0)
+    m[..., -1] = d[..., -1]
+    y0, y1 = y[..., :-1], y[..., 1:]
+    return np.stack([y0, y0 + dx * m[..., :-1] / 3.0, y1 - dx * m[..., 1:] / 3.0, y1], axis=-2)
+
+
+def bernstein(coef: np.ndarray, i: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Cubic of interval i at local t in [0, 1]: a sum of nonnegative terms times the coefficients."""
+    s = 1.0 - t
+    return (coef[..., 0, i] * (s * s * s) + coef[..., 1, i] * (3.0 * s * s * t)
+            + coef[..., 2, i] * (3.0 * s * t * t) + coef[..., 3, i] * (t * t * t))
+
+
+def orientation_weights(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(4, ...) weights of e_0, e_45, e_90, e_135 in (1) at cos psi = c, sin psi = s."""
+    p, m = c + s, c - s
+    return np.stack([c * c * m * p, c * s * p * p, -s * s * m * p, -c * s * m * m])
+
+
 class KesCurves:
-    """The four curves and the node tables both forms share (float64)."""
+    """The four curves and the interpolation tables both forms share (float64)."""
 
     def __init__(self, params: dict):
         self.step = math.radians(params["theta_h_step_deg"])
@@ -108,72 +162,111 @@ class KesCurves:
         self.k_tail = max(1.0 / math.radians(params["tail_efold_deg"]), slope)
         # Tail nodes at the same spacing until theta_h = 90 degrees is covered.
         n_extra = max(0, math.ceil((0.5 * math.pi - self.theta_last) / self.step - 1e-9))
-        growth = np.exp(self.k_tail * self.step * np.arange(1, n_extra + 1))
-        inv = 1.0 / self.rho
-        # capped so the float32 kernel's packed tables stay finite (rho >= 1e-30 /sr)
-        inv = np.concatenate([inv, np.minimum(inv[:, -1:] * growth, TAIL_INV_MAX)], axis=1)
-        self.n = inv.shape[1]
-        i0, i45, i90, i135 = inv
-        self.c0, self.c90 = i0, i90
-        self.G = 2.0 * (i45 + i135) - i0 - i90                                  # eq. (2)
-        self.H = i45 - i135
-        self.floor = 1.0 / (params["pole_cap"] * (1.0 / inv).max(axis=0))
-        r0, r90 = 1.0 / i0, 1.0 / i90
-        self.contrast_b = (np.abs(r0 - r90) / (r0 + r90)) ** params["correction_b"]
+        rise = self.k_tail * self.step * np.arange(1, n_extra + 1)
+        log_inv = -np.log(self.rho)
+        log_inv = np.concatenate([log_inv, np.minimum(log_inv[:, -1:] + rise, LN_TAIL_MAX)], axis=1)
+        self.log_inv = log_inv                          # (4, n) ln(1/rho_k) at the nodes
+        self.n = log_inv.shape[1]
+        self.coef = monotone_bernstein(log_inv, self.step)  # (4, 4, n - 1)
+        r0, r90 = np.exp(-log_inv[0]), np.exp(-log_inv[2])
+        contrast = np.abs(r0 - r90) / (r0 + r90)
+        self.contrast_b = contrast ** params["correction_b"]  # b >= 0.5: 0 where isotropic
+        self.leaf_coef = monotone_bernstein(self.contrast_b, self.step)  # (4, n - 1)
+        self.inv_cap = 1.0 / params["pole_cap"]
+        self.theta_blend = min(math.radians(BLEND_MAX_DEG), 0.5 * self.step)
+        self.r2_blend = math.sin(self.theta_blend) ** 2
         self.a = params["correction_a"]
         self.c = params["correction_c"]
 
-    def node_table(self) -> np.ndarray:
-        """(6, n_nodes): c0, G, c90, H, pole floor, contrast^b (the kernel's structure of arrays)."""
-        return np.stack([self.c0, self.G, self.c90, self.H, self.floor, self.contrast_b])
+    def tables(self) -> np.ndarray:
+        """(N_TABLES, n - 1): the kernel's structure of arrays (4 x 4 curve coefficients, 4 leaf)."""
+        return np.concatenate([self.coef.reshape(16, -1), self.leaf_coef])
+
+    def _locate(self, theta_h):
+        u = np.clip(np.asarray(theta_h, dtype=np.float64) / self.step, 0.0, self.n - 1)
+        i = np.minimum(u.astype(np.int64), self.n - 2)
+        return i, u - i
+
+    def reciprocals(self, theta_h) -> np.ndarray:
+        """(4, ...) e_k = 1/rho_k(theta_h), the interpolated curves."""
+        i, t = self._locate(theta_h)
+        return np.exp(bernstein(self.coef, i, t))
 
     def poles(self, psi_steps: int = 180) -> np.ndarray:
-        """theta_h (degrees) of the nodes where the raw interpolant (1) reaches the floor."""
+        """theta_h (degrees) of the measured nodes where the raw interpolant (1) reaches the floor."""
         psi = (np.arange(psi_steps) + 0.5) * (np.pi / psi_steps)
-        inv = self._raw_inv(np.cos(psi)[:, None], np.sin(psi)[:, None],
-                            self.c0, self.G, self.c90, self.H)
-        hit = (inv <= self.floor).any(axis=0)[: self.n_measured]
+        w = orientation_weights(np.cos(psi), np.sin(psi))            # (4, psi)
+        e = np.exp(self.log_inv[:, : self.n_measured])                # (4, nodes)
+        inv = np.einsum("kp,kn->pn", w, e)
+        hit = (inv <= e.min(axis=0) * self.inv_cap).any(axis=0)
         return np.degrees(np.nonzero(hit)[0] * self.step)
 
-    @staticmethod
-    def _raw_inv(c, s, c0, G, c90, H):
-        c2, s2 = c * c, s * s
-        return c0 * c2 * c2 + G * s2 * c2 + c90 * s2 * s2 + H * s * c  # eq. (1)
-
     def rho_at(self, theta_h: np.ndarray, hx: np.ndarray, hy: np.ndarray) -> np.ndarray:
-        """rho(theta_h, psi = phi_h) with the pole, tail and four-leaf rules (float64 reference).
+        """rho(theta_h, psi = phi_h) with the blend, pole, tail and four-leaf rules (float64 reference).
 
-        At theta_h = 0 exactly the kernel blends to the psi-average with weight
-        t = tiny / (r^2 + tiny); here that is the exact switch (they differ only
-        for r^2 below 1e-30).
+        (hx, hy) is the half vector's in-plane part, of length sin(theta_h);
+        only its direction (and length, for the blend) is used.
         """
-        u = np.clip(theta_h / self.step, 0.0, self.n - 1)
-        i = np.minimum(u.astype(np.int64), self.n - 2)
-        w = u - i
-        lerp = lambda a: (1.0 - w) * a[i] + w * a[i + 1]
-        r2 = hx * hx + hy * hy
-        at_pole = r2 < 1e-300
-        rr = np.where(at_pole, 1.0, np.sqrt(r2))
-        c, s = hx / rr, hy / rr
-        inv = self._raw_inv(c, s, lerp(self.c0), lerp(self.G), lerp(self.c90), lerp(self.H))
-        # theta_h = 0 exactly: phi_h is undefined; use the psi-average of (1).
-        inv_mean = 0.375 * lerp(self.c0) + 0.125 * lerp(self.G) + 0.375 * lerp(self.c90)
-        inv = np.where(at_pole, inv_mean, inv)
-        inv = np.maximum(inv, lerp(self.floor))                              # pole rule
+        theta_h = np.asarray(theta_h, dtype=np.float64)
+        i, t = self._locate(theta_h)
+        e = np.exp(bernstein(self.coef, i, t))                        # (4, ...) reciprocals
+        r = np.hypot(hx, hy)                                          # no underflow near the pole
+        safe = np.where(r > 0, r, 1.0)
+        c, s = np.where(r > 0, hx / safe, 0.0), np.where(r > 0, hy / safe, 0.0)
+        x = np.minimum(r * r / self.r2_blend, 1.0)
+        keep = 1.0 - (1.0 - x) ** 2                                   # 1 - beta
+        w = keep * orientation_weights(c, s) + 0.25 * (1.0 - keep)
+        inv = np.sum(w * e, axis=0)                                   # eq. (1)
+        inv = np.maximum(inv, e.min(axis=0) * self.inv_cap)           # pole rule
         rho = 1.0 / inv
-        sin4 = np.where(at_pole, 0.0, 4.0 * c * s * (c * c - s * s))         # sin 4 psi
-        leaf = np.abs(sin4) ** self.c
-        return rho * (1.0 + self.a * lerp(self.contrast_b) * leaf)           # eq. (3)
+        if self.a == 0.0:
+            return rho
+        sin4 = 4.0 * c * s * (c - s) * (c + s)                       # sin 4 psi
+        leaf = keep * bernstein(self.leaf_coef, i, t) * np.abs(sin4) ** self.c
+        return rho * (1.0 + self.a * leaf)                            # eq. (3)
 
-    def normalisation(self) -> float:
-        """Z = integral over the hemisphere of rho(theta, psi) cos(theta) d omega (midpoint rule)."""
-        th = (np.arange(Z_THETA_STEPS) + 0.5) * (0.5 * np.pi / Z_THETA_STEPS)
-        psi = (np.arange(Z_PSI_STEPS) + 0.5) * (np.pi / Z_PSI_STEPS)  # period pi: x2 below
-        T, P = np.meshgrid(th, psi, indexing="ij")
-        st = np.sin(T)
-        rho = self.rho_at(T, st * np.cos(P), st * np.sin(P))
-        dth, dpsi = 0.5 * np.pi / Z_THETA_STEPS, np.pi / Z_PSI_STEPS
-        return float(2.0 * np.sum(rho * np.cos(T) * st) * dth * dpsi)
+    def theta_breaks(self) -> np.ndarray:
+        """Segment ends in theta_h that a quadrature of rho must respect, up to 90 degrees.
+
+        The nodes (the cubic changes there), the blend edge, and subdivisions
+        of any interval where ln(1/rho_k) moves by more than one unit (a
+        peaked node makes a cusp far narrower than the node spacing).
+        """
+        var = np.abs(np.diff(self.coef, axis=1)).sum(axis=1).max(axis=0)  # control-polygon variation
+        parts = np.clip(np.ceil(var), 1, 256).astype(int)
+        pieces = [i * self.step + self.step * np.arange(k) / k for i, k in enumerate(parts)]
+        breaks = np.concatenate(pieces + [[self.theta_blend, 0.5 * np.pi]])
+        return np.unique(breaks[breaks <= 0.5 * np.pi])
+
+
+def gauss_segments(breaks: np.ndarray, n: int = GL_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on every segment between consecutive breaks."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    a, b = breaks[:-1, None], breaks[1:, None]
+    half = 0.5 * (b - a)
+    return ((a + b) * 0.5 + half * x).ravel(), (half * w).ravel()
+
+
+def psi_breaks(period: float, levels: int = 6) -> np.ndarray:
+    """Segment ends in psi over [0, period): octants (the leaf's cusps at multiples of 45 degrees),
+    each in 8 equal parts, the first and last graded 4x toward the measured orientations,
+    where a curve far below the others makes a spike ~(rho_min / rho_max)^(1/4) rad wide."""
+    oct_ = np.pi / 4
+    fine = oct_ / 8 * 4.0 ** -np.arange(levels + 1)
+    one = np.unique(np.concatenate([np.linspace(0, oct_, 9), fine, oct_ - fine, [0.0]]))
+    return np.unique(np.concatenate([k * oct_ + one for k in range(int(round(period / oct_)))]))
+
+
+def hemisphere_rule(curves: KesCurves, period: float = math.pi):
+    """Product rule over (theta_h in [0, 90 deg], psi in [0, period)) for integrals of rho.
+
+    Returns theta, psi (broadcastable grids) and weights including sin(theta_h)
+    (the solid angle). Error: see tests/test_kes_numerics.py (against
+    scipy.integrate.quad nested, relative <= 1e-7 on smooth curves, <= 1e-5 with poles).
+    """
+    th, wt = gauss_segments(curves.theta_breaks())
+    ps, wp = gauss_segments(psi_breaks(period))
+    return th[:, None], ps[None, :], (wt * np.sin(th))[:, None] * wp[None, :]
 
 
 def _distribution_key(params: dict) -> tuple:
@@ -186,9 +279,17 @@ def _distribution_key(params: dict) -> tuple:
 @lru_cache(maxsize=256)
 def _normalisation(key: tuple) -> float:
     # A fit changes diffuse, specular and eta far more often than the curves:
-    # Z (a 65,536-point quadrature, ~13 ms) is computed once per distribution.
+    # Z is computed once per distribution.
     params = {n: (np.frombuffer(v) if isinstance(v, bytes) else v) for n, v in key}
-    return KesCurves(params).normalisation()
+    cv = KesCurves(params)
+    T, P, W = hemisphere_rule(cv)
+    rho = cv.rho_at(T, np.sin(T) * np.cos(P), np.sin(T) * np.sin(P))
+    return float(2.0 * np.sum(rho * np.cos(T) * W))  # psi over [0, pi): x2 by the period
+
+
+def normalisation(params: dict) -> float:
+    """Z = integral over the hemisphere of rho(theta_h, psi) cos(theta_h) d omega."""
+    return _normalisation(_distribution_key(params))
 
 
 class _KesBase(Model):
@@ -209,13 +310,13 @@ class _KesBase(Model):
 
     @property
     def mirror_symmetric(self) -> bool:
-        # H = 0 and the leaf term is even in psi -> f(x, -y) = f(x, y).
+        # equal bias curves and an even leaf term -> f(x, -y) = f(x, y).
         return bool(np.array_equal(self.params["rho_45"], self.params["rho_135"]))
 
     @property
     def kernel_defines(self) -> tuple[str, ...]:
         # With a = 0 the four-leaf term is 1 everywhere: a program without it
-        # skips the leaf power (a log and an exp per evaluation, ~30% of the cost).
+        # skips the leaf power (a log and an exp per evaluation).
         return ("KES_NO_CORRECTION",) if self.params["correction_a"] == 0.0 else ()
 
     @property
@@ -228,19 +329,20 @@ class _KesBase(Model):
     def poles(self) -> np.ndarray:
         return self.curves.poles()
 
-    def _pack(self, z: float, eta: float) -> np.ndarray:
+    def _pack(self, z: float, eta: float, cos_floor: float) -> np.ndarray:
         cv, p = self.curves, self.params
         head = np.zeros(NODE0)
-        head[:2] = [cv.n, 1.0 / cv.step]
+        head[:4] = [cv.n - 1, 1.0 / cv.step, 1.0 / cv.r2_blend, cv.inv_cap]
         head[4:7] = p["diffuse"]
         head[7:10] = p["specular"]
-        head[10:14] = [cv.a, cv.c, eta, COS_FLOOR]
-        table = cv.node_table().copy()
-        table[:5] *= z  # fold 1/Z into the reciprocal coefficients: rho / Z = 1 / (inv Z)
+        head[10:14] = [cv.a, cv.c, eta, cos_floor]
+        table = cv.tables().copy()
+        table[:16] += math.log(z)  # fold 1/Z into the reciprocals: rho / Z = 1 / (Z e)
         return np.concatenate([head, table.ravel()])
 
     def _rho(self, h: np.ndarray) -> np.ndarray:
-        theta_h = np.arctan2(np.hypot(h[:, 0], h[:, 1]), h[:, 2])  # arccos loses digits near 0
+        r = np.hypot(h[:, 0], h[:, 1])
+        theta_h = np.arctan2(r, h[:, 2])  # arccos loses digits near 0
         return self.curves.rho_at(theta_h, h[:, 0], h[:, 1])
 
 
@@ -248,10 +350,12 @@ class KesModel(_KesBase):
     name = "kes"
     kernel_file = "kes.cl"
     summary = "the seed's extended-KES model, BRDF form of eq. (6)"
-    schema = _kes_schema()
+    schema = _kes_schema((Param("cos_floor", 1, COS_FLOOR, 1.0, COS_FLOOR,
+                                "grazing cap: floor of cos(theta_i) cos(theta_o) (1e-4 = the paper "
+                                "form; larger values bound the albedo)", fit=False),))
 
     def pack(self) -> np.ndarray:
-        return self._pack(1.0, 0.0)
+        return self._pack(1.0, 0.0, self.params["cos_floor"])
 
     def reference(self, wi, wo):
         p = self.params
@@ -259,7 +363,7 @@ class KesModel(_KesBase):
         h = half_vector(wi, wo)
         cos2h = np.maximum(2.0 * h[:, 2] ** 2 - 1.0, 0.0)            # cos 2 theta_h
         rho_kes = self._rho(h) * 0.5 * cos2h
-        cc = np.maximum(wi[:, 2] * wo[:, 2], COS_FLOOR)
+        cc = np.maximum(wi[:, 2] * wo[:, 2], p["cos_floor"])
         spec = np.where(up, rho_kes / cc, 0.0)                        # eq. (6)
         diff = np.where(up, INV_PI, 0.0)
         return diff[:, None] * p["diffuse"] + spec[:, None] * p["specular"]
@@ -280,10 +384,10 @@ class KesMicrofacet(_KesBase):
 
     @cached_property
     def z(self) -> float:
-        return _normalisation(_distribution_key(self.params))
+        return normalisation(self.params)
 
     def pack(self) -> np.ndarray:
-        return self._pack(self.z, self.params["eta"])
+        return self._pack(self.z, self.params["eta"], DEN_FLOOR)
 
     def reference(self, wi, wo):
         p = self.params
@@ -292,11 +396,12 @@ class KesMicrofacet(_KesBase):
         co = np.maximum(wo[:, 2], 0.0)
         h = half_vector(wi, wo)
         D = self._rho(h) / self.z
-        cd = np.clip(np.sum(wi * h, axis=1), 1e-300, 1.0)            # wi.h = wo.h
+        # cos theta_d = |wi + wo| / 2 = ((wi + wo) . h) / 2: symmetric in wi, wo
+        cd = np.clip(0.5 * np.sum((wi + wo) * h, axis=1), 1e-300, 1.0)
         # G / (4 ci co) with G = min(1, 2 h_z min(ci, co) / cd), written without
         # dividing by a cosine: 1 / max(4 ci co, 2 cd max(ci, co) / h_z).
         den = np.maximum(4.0 * ci * co, 2.0 * cd * np.maximum(ci, co) / np.maximum(h[:, 2], 1e-300))
         F = fresnel_dielectric(cd, p["eta"])
-        spec = np.where(up, F * D / np.maximum(den, 1e-300), 0.0)
+        spec = np.where(up, F * D / np.maximum(den, DEN_FLOOR), 0.0)
         diff = np.where(up, INV_PI, 0.0)
         return diff[:, None] * p["diffuse"] + spec[:, None] * p["specular"]

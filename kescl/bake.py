@@ -38,9 +38,11 @@ class BakeReport:
     made: list[tuple[str, list[str]]] = field(default_factory=list)      # (material, files)
     up_to_date: list[str] = field(default_factory=list)                  # materials reused
     skipped: list[tuple[str, str]] = field(default_factory=list)         # (path, reason)
+    warnings: list[str] = field(default_factory=list)                    # e.g. albedo > 1
 
     def lines(self) -> list[str]:
         out = [f"made {m}: {', '.join(files)}" for m, files in self.made]
+        out += self.warnings
         out += [f"up to date {m}: model and options unchanged" for m in self.up_to_date]
         out += [f"skipped {p}: {why}" for p, why in self.skipped]
         if self.layer:
@@ -224,6 +226,11 @@ def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None
             report.up_to_date.append(path)
         else:
             manifest = _bake_material(path, options, folder, digest, show_progress)
+            from kescl.energy import albedo_warning
+
+            warning = albedo_warning(load_model(options["model_file"]), f"{path} ({options['model_file']})")
+            if warning:
+                report.warnings.append(warning)
             report.made.append((path, [str(folder / n) for n in manifest["tables"].values()]
                                 + ["surface fit"]))
         model = load_model(options["model_file"])

@@ -29,6 +29,7 @@ def _step(n: int, total: int, text: str) -> None:
 def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
     """Capture, fit, tabulate, export and report into ``out_dir``; returns the files written."""
     from kescl.capture import capture_sim
+    from kescl.energy import for_renderer
     from kescl.fit import fit_model, score_model
     from kescl.models import save_model
     from kescl.render import render_layers, save_png
@@ -69,14 +70,25 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
         click.echo(f"      error on {name} (a training capture): log-RMSE {score['log_rmse']:.4f}, "
                    f"RMSE {score['rmse']:.4g} 1/sr")
 
-    _step(4, total, "MERL, EXR and reduced anisotropic tables (OpenCL)")
+    # The paper form's 1/(cos i cos o) gains energy at grazing (albedo >> 1): what
+    # goes to a renderer (tables, USD, previews) is its renderable variant, the
+    # grazing cap (kescl/energy.py); the fitted paper form stays for the figures.
+    render_model, lines = for_renderer(model, "auto", model_path.name)
+    for line in lines:
+        click.echo(f"      {line}")
+    render_path = out / f"{FABRIC}-kes-render.json"
+    save_model(render_path, render_model, render_model.provenance)
+    written.append(render_path)
+
+    _step(4, total, "MERL, EXR and reduced anisotropic tables (OpenCL) of the renderable model")
+    fitted, model = model, render_model  # steps 4-6 use the renderable model
     tables = write_tables(model, out, f"{FABRIC}-kes", kinds=("merl", "exr", "aniso"),
                           aniso_shape=ANISO_SHAPE, show_progress=True)
     written += [Path(p) for p in tables.values()]
 
     _step(5, total, "USD material (MaterialX standard_surface, OpenPBR, UsdPreviewSurface, kescl shader)")
     usd_path = export_material(model, out / f"{FABRIC}.usda", tables=tables, tint=DYE,
-                               model_path=model_path)
+                               model_path=render_path)
     written.append(Path(usd_path))
 
     _step(6, total, "preview renders")
@@ -86,6 +98,7 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
         save_png(res.rgb, png, res.alpha)  # grey backdrop, exposure set on the fabric
         written.append(png)
 
+    model = fitted  # the fitted paper form again
     _step(7, total, "the seed's figures and the report")
     figures = out / "figures"
     report = write_report([spec, full], model, out / "report.html",

@@ -31,6 +31,9 @@ def describe_model(path: Path) -> str:
         poles = m.poles()
         lines.append("  KES poles (interpolant capped by pole_cap): "
                      + (", ".join(f"{t:g} deg" for t in poles) if len(poles) else "none"))
+    from kescl.energy import energy
+
+    lines.append("  " + energy(m).line())
     prov = getattr(m, "provenance", {})
     if prov:
         lines.append("  provenance: " + ", ".join(f"{k}={v}" for k, v in prov.items()

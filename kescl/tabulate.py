@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kescl import geometry as geo
+from kescl.energy import energy_provenance
 from kescl.errors import KesclError
 from kescl.models.base import Model
 
@@ -136,7 +137,7 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
     _fill_mirror(rgb, model)
     rgb[~valid] = 0.0
     meta = {"model": model.name, "n_azimuth": n_azimuth, "precision": precision,
-            "phi_d_folded": model.iso_mirror_symmetric}
+            "phi_d_folded": model.iso_mirror_symmetric, **energy_provenance(model)}
     return IsoTable(rgb=rgb, valid=valid.copy(), meta=meta)
 
 

@@ -31,6 +31,7 @@ from typing import Iterator
 import numpy as np
 
 from kescl import geometry as geo
+from kescl.energy import energy_provenance
 from kescl.errors import KesclError
 from kescl.models.base import Model
 
@@ -276,7 +277,7 @@ def tabulate_aniso(model: Model, shape=MOONRAY_SHAPE, reciprocal: bool = True,
         for k, values in enumerate(ev.bins(block)):
             rgb[i, k] = values
     meta = {"model": model.name, "precision": precision,
-            "mirror_symmetric": bool(model.mirror_symmetric)}
+            "mirror_symmetric": bool(model.mirror_symmetric), **energy_provenance(model)}
     return AnisoTable(rgb=rgb, reciprocal=reciprocal, meta=meta)
 
 

@@ -41,3 +41,12 @@ def test_demo_writes_every_output(tmp_path):
     printed = [line.strip() for line in p.stdout.splitlines() if line.strip().startswith(str(out))]
     assert len(printed) >= 10 and all(Path(f).exists() for f in printed)
     assert json.loads((out / "satin-kes.json").read_text())["format"] == "kescl-model"
+    # what goes to a renderer is energy-conserving; the fitted paper form is not
+    from kescl.energy import energy
+    from kescl.render import MerlTableBRDF
+    assert energy(model).max_albedo > 1
+    render = load_model(out / "satin-kes-render.json")
+    assert render.provenance["grazing_cap"] == render.params["cos_floor"] > model.params["cos_floor"]
+    assert energy(render).max_albedo <= 1.0
+    assert energy(MerlTableBRDF(merl)).max_albedo <= 1.0 + 1e-2  # the table itself, nearest-bin lookup
+    assert "albedo reaches" not in p.stderr

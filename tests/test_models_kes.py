@@ -169,12 +169,9 @@ def test_pole_rule_keeps_every_value_finite_positive_and_capped(r0, r45, r90, r1
     th, ph, _, _ = geo.dirs_to_half_diff(wi, wo)
     rho = model.curves.rho_at(th, np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph))
     assert np.all(np.isfinite(rho)) and np.all(rho > 0)
-    # the floor is 1 / (cap x the largest measured value) at each node: rho never exceeds
-    # the larger of its two nodes' caps
-    cv = model.curves
-    u = np.clip(th / cv.step, 0, cv.n - 1)
-    i = np.minimum(u.astype(int), cv.n - 2)
-    assert np.all(rho <= 1.0 / np.minimum(cv.floor[i], cv.floor[i + 1]) * (1 + 1e-12))
+    # the floor is 1 / (cap x the largest of the four interpolated curves) at that theta_h
+    e = model.curves.reciprocals(th)
+    assert np.all(rho <= cap / e.min(axis=0) * (1 + 1e-12))
     for f in kernel_and_reference(model, wi, wo):
         assert np.all(np.isfinite(f)) and np.all(f >= 0)
 

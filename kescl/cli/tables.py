@@ -21,6 +21,24 @@ def exr_options(command):
                         show_default=True, help="EXR pixel type.")(command)
 
 
+def grazing_cap_option(command):
+    """--grazing-cap, shared by the commands whose outputs go to a renderer."""
+    return click.option("--grazing-cap", default=None, metavar="auto|FLOOR",
+                        help="Make a kes (paper-form) model renderable: floor cos(theta_i) cos(theta_o) "
+                             "at FLOOR, or 'auto' for the smallest floor (and, if needed, specular "
+                             "factor) that keeps the directional albedo <= 1 (formats/model.md).")(command)
+
+
+def apply_grazing_cap(model, cap, what):
+    """The model after --grazing-cap, with the cap note and any albedo warning on stderr."""
+    from kescl.energy import for_renderer
+
+    model, lines = for_renderer(model, cap, str(what))
+    for line in lines:
+        click.echo(line, err=True)
+    return model
+
+
 @main.command()
 @click.argument("model_file", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
@@ -37,9 +55,10 @@ def exr_options(command):
               show_default=True, help="Kernel precision.")
 @click.option("--non-reciprocal", is_flag=True,
               help="Anisotropic table over phi_d in [0, 360) deg (reciprocity flag 0).")
+@grazing_cap_option
 @exr_options
 def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal, pixel_type,
-             compression):
+             compression, grazing_cap):
     """Evaluate MODEL_FILE densely with OpenCL and write a BRDF table.
 
     The MERL table is the canonical 90 theta_h x 90 theta_d x 180 phi_d grid,
@@ -58,6 +77,7 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
     aniso = fmt in ("aniso", "exr-aniso")
     dims = parse_shape(shape, 4 if aniso else 3, "an anisotropic table" if aniso else "an isotropic table")
     model = load_model(model_file)
+    model = apply_grazing_cap(model, grazing_cap, model_file)
     click.echo(tabulate_model(model, output, fmt, shape=dims, azimuths=azimuths, precision=precision,
                               reciprocal=not non_reciprocal, pixel_type=pixel_type,
                               compression=compression))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from kescl.cli.base import main
+from kescl.cli.tables import apply_grazing_cap, grazing_cap_option
 
 
 @main.command("export-usd")
@@ -19,7 +20,8 @@ from kescl.cli.base import main
 @click.option("--aniso-shape", default=None,
               help="Resolution N_TH,N_PH,N_TD,N_PD of an aniso table (default MoonRay's 90,360,90,180).")
 @click.option("--name", default=None, help="Material name (default: the model file's name).")
-def export_usd(model_file, output, tint, tables, aniso_shape, name):
+@grazing_cap_option
+def export_usd(model_file, output, tint, tables, aniso_shape, name, grazing_cap):
     """Write a UsdShade Material for MODEL_FILE (formats/usd-material.md).
 
     MaterialX standard_surface (and OpenPBR Surface by variant) with anisotropic
@@ -32,7 +34,7 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name):
     from kescl.models import load_model
     from kescl.usd import export_material, write_tables
 
-    model = load_model(model_file)
+    model = apply_grazing_cap(load_model(model_file), grazing_cap, model_file)
     out = Path(output)
     kinds = tuple(k.strip() for k in tables.split(",") if k.strip() and k.strip() != "none")
     paths = write_tables(model, out.resolve().parent, out.stem, kinds,

@@ -116,6 +116,9 @@ def table_header(table, pixel_type: str = "float", compression: str = "zip") -> 
     source = table.meta.get("model") or table.meta.get("source")
     if source:
         header["kescl:source"] = str(source)
+    if "grazing_cap" in table.meta:  # the model was made renderable (kescl/energy.py)
+        header["kescl:grazingCap"] = float(table.meta["grazing_cap"])
+        header["kescl:specularFactor"] = [float(x) for x in table.meta["specular_factor"]]
     header["comment"] = (f"kescl {kind} BRDF table {'x'.join(map(str, table.shape))} "
                          f"({', '.join(axes)}), RGB in 1/sr; see the kescl:* attributes")
     return header

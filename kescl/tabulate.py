@@ -18,6 +18,7 @@ import functools
 import numpy as np
 
 from kescl import geometry as geo
+from kescl.energy import energy_provenance
 from kescl.errors import KesclError
 from kescl.models.base import Model
 from kescl.tables import IsoTable  # noqa: F401  (re-exported: the table type's home is kescl.tables)
@@ -122,7 +123,7 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
     _fill_mirror(rgb, model)
     rgb[~valid] = 0.0
     meta = {"model": model.name, "n_azimuth": n_azimuth, "precision": precision,
-            "phi_d_folded": model.iso_mirror_symmetric}
+            "phi_d_folded": model.iso_mirror_symmetric, **energy_provenance(model)}
     return IsoTable(rgb=rgb, valid=valid.copy(), meta=meta)
 
 

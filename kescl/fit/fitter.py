@@ -165,6 +165,7 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
                       "starts": opt.starts, "seed": seed,
                       "stop": {"global_maxeval_per_dim": free_mode.GLOBAL_EVALS_PER_DIM,
                                "local_maxeval_per_dim": free_mode.LOCAL_EVALS_PER_DIM,
+                               "local_continuations": free_mode.LOCAL_CONTINUATIONS,
                                "local_ftol_rel": free_mode.LOCAL_FTOL_REL,
                                "local_xtol_rel": free_mode.LOCAL_XTOL_REL,
                                "max_time_s": max_time}},

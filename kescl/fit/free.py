@@ -20,7 +20,10 @@ Stages (all in the unit box of :mod:`kescl.fit.space`):
    (measured), hence 8192, and the polish.
 
 Stop criteria are explicit: each stage has maxeval (GLOBAL_EVALS_PER_DIM,
-LOCAL_EVALS_PER_DIM per dimension), the local one ftol_rel and xtol_rel, and
+LOCAL_EVALS_PER_DIM per dimension), the local one ftol_rel and xtol_rel (a
+local run that stops on maxeval while it leads is continued from its best
+point, at most LOCAL_CONTINUATIONS times, so the cap does not end a fit that
+is still descending a valley), and
 a wall-clock budget ends the whole fit with a forced stop. RoundoffLimited
 and forced stops return the best point seen, as does every other stop
 (nlopt's generic FAILURE included).
@@ -61,6 +64,11 @@ LOCAL_FTOL_REL = 1e-9
 LOCAL_XTOL_REL = 1e-7
 MLSL_INNER_FTOL_REL = 1e-4
 DEFAULT_STARTS = 3
+# A local run that ends on maxeval in the best basin so far is restarted from its best point (a
+# fresh trust region), at most this many times. Long flat valleys (GGX's eta against specular:
+# Fresnel nearly rescales the lobe) need 1,500+ BOBYQA evaluations on 9 coordinates; a far start
+# stopped by the 100-per-dimension cap 0.2 % of loss above the truth, 2.3 % off in specular.
+LOCAL_CONTINUATIONS = 3
 START_SEPARATION = 0.1   # box units (max norm) between two local starts
 RESULTS = {1: "SUCCESS", 2: "STOPVAL_REACHED", 3: "FTOL_REACHED", 4: "XTOL_REACHED",
            5: "MAXEVAL_REACHED", 6: "MAXTIME_REACHED", -4: "ROUNDOFF_LIMITED", -5: "FORCED_STOP"}
@@ -122,6 +130,21 @@ def _run(opt, objective, x0, stage: dict, deadline: float | None, running: list)
     stage["loss"] = objective.run_best_loss  # on this stage's samples
 
 
+def _run_local(make_opt, objective, x0, stage: dict, deadline, running: list, promising) -> None:
+    """A local run, continued from its best point while it stops on maxeval and ``promising(loss)``."""
+    _run(make_opt(), objective, x0, stage, deadline, running)
+    evaluations, continued = stage["evaluations"], 0
+    while (stage["result"] == "MAXEVAL_REACHED" and continued < LOCAL_CONTINUATIONS
+           and objective.run_best_x is not None and promising(objective.run_best_loss)
+           and not (deadline is not None and time.perf_counter() > deadline)):
+        continued += 1
+        _run(make_opt(), objective, objective.run_best_x, stage, deadline, running)
+        evaluations += stage["evaluations"]
+    stage["evaluations"] = evaluations
+    if continued:
+        stage["continued"] = continued
+
+
 def _stride(n: int, most: int) -> np.ndarray:
     return np.arange(n) if n <= most else np.linspace(0, n - 1, most).round().astype(np.int64)
 
@@ -137,13 +160,13 @@ def _distinct(points: list[np.ndarray], count: int) -> list[np.ndarray]:
     return picked
 
 
-def _local_opt(alg: str, k: int, objective, initial_step: float | None = None):
+def _local_opt(alg: str, k: int, objective, initial_step: float | None = None, ftol_rel: float | None = None):
     opt = nlopt.opt(LOCAL[alg], k)
     opt.set_lower_bounds(np.zeros(k))
     opt.set_upper_bounds(np.ones(k))
     opt.set_min_objective(objective)
     opt.set_maxeval(LOCAL_EVALS_PER_DIM * (k + 1))
-    opt.set_ftol_rel(LOCAL_FTOL_REL)
+    opt.set_ftol_rel(LOCAL_FTOL_REL if ftol_rel is None else ftol_rel)
     opt.set_xtol_rel(LOCAL_XTOL_REL)
     if initial_step is not None and alg != "LD_LBFGS":
         opt.set_initial_step(np.full(k, initial_step))
@@ -237,24 +260,25 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
     lobj = Objective(space, samples.subset(index), loss, clock=t0, on_eval=watch) if coarse else full
     if coarse:
         objectives.append(lobj)
-    best_coarse = float("inf")
+    best_coarse = best_local = float("inf")
     for i, x0 in enumerate(starts):
         if past_deadline():
             break
         stage = {"stage": f"local {i + 1}", "algorithm": optimizer.local_alg, "dimensions": space.k,
                  "samples": int(index.size), "rgb": rgb}
-        opt = _local_opt(optimizer.local_alg, space.k, lobj)
-        if coarse:  # the stride's optimum is only near the fit's: no need to pin it down
-            opt.set_ftol_rel(COARSE_FTOL_REL)
-        _run(opt, lobj, x0, stage, deadline, running)
+        # on a stride the optimum is only near the fit's: no need to pin it down
+        make = lambda: _local_opt(optimizer.local_alg, space.k, lobj,  # noqa: E731
+                                  ftol_rel=COARSE_FTOL_REL if coarse else None)
+        _run_local(make, lobj, x0, stage, deadline, running, lambda loss: loss <= best_local)
+        best_local = min(best_local, stage["loss"])
         stages.append(stage)
         if not coarse or lobj.run_best_x is None or lobj.run_best_loss >= best_coarse or past_deadline():
             continue
         best_coarse = lobj.run_best_loss
         stage = {"stage": f"polish {i + 1}", "algorithm": optimizer.local_alg, "dimensions": space.k,
                  "samples": samples.n, "rgb": rgb}
-        opt = _local_opt(optimizer.local_alg, space.k, full, POLISH_INITIAL_STEP)
-        _run(opt, full, lobj.run_best_x, stage, deadline, running)
+        make = lambda: _local_opt(optimizer.local_alg, space.k, full, POLISH_INITIAL_STEP)  # noqa: E731
+        _run_local(make, full, lobj.run_best_x, stage, deadline, running, lambda loss: loss <= full.best_loss)
         stages.append(stage)
     return _result(space, full, stages, total, t0, None, traces, objectives)
 

@@ -66,8 +66,9 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
 
     for name, cap in ((spec_path.name, spec), (full_path.name, full)):
         score = score_model(model, cap)
-        click.echo(f"      error on {name} (a training capture): log-RMSE {score['log_rmse']:.4f}, "
-                   f"RMSE {score['rmse']:.4g} 1/sr")
+        click.echo(f"      error on {name} (a training capture): median {100 * score['median_rel_err']:.1f} %, "
+                   f"90th percentile {100 * score['p90_rel_err']:.1f} %, RMS {score['rms_decades']:.3f} decades "
+                   f"(values above {score['floor']:.2g} 1/sr)")
 
     _step(4, total, "MERL, EXR and reduced anisotropic tables (OpenCL)")
     tables = write_tables(model, out, f"{FABRIC}-kes", kinds=("merl", "exr", "aniso"),

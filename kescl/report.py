@@ -76,8 +76,11 @@ def _num(v) -> str:
 
 
 def _score_table(score: dict) -> str:
-    head = "<tr><th></th><th>samples</th><th>rmse (1/sr)</th><th>log_rmse</th><th>rel_err</th></tr>"
+    head = ("<tr><th></th><th>samples</th><th>median rel. error</th><th>p90 rel. error</th>"
+            "<th>RMS decades</th><th>rmse (1/sr)</th><th>log_rmse</th><th>rel_err</th></tr>")
     row = lambda name, e: (f"<tr><th>{_esc(name)}</th><td class=num>{e['samples']}</td>"
+                           f"<td class=num>{e['median_rel_err']:.3g}</td><td class=num>{e['p90_rel_err']:.3g}</td>"
+                           f"<td class=num>{e['rms_decades']:.3g}</td>"
                            f"<td class=num>{e['rmse']:.4g}</td><td class=num>{e['log_rmse']:.4g}</td>"
                            f"<td class=num>{e['rel_err']:.4g}</td></tr>")
     rows = [row("all", score)]
@@ -184,8 +187,11 @@ def write_report(capture, model, out_path, names=None, preview_size: int = PREVI
     parts += ["</div>", "<h2>Errors</h2>",
               "<p>The fitted model's error against each capture (kescl.fit.score_model; formats/losses.md): "
               "per orientation ψ (the half vector's azimuth mod 180, to the nearest of 0, 45, 90, 135) "
-              "and per incidence θi.</p>"]
-    parts += [f"<h3>{_esc(n)}</h3>{_score_table(s)}" for n, s in scores]
+              "and per incidence θi. Median and 90th-percentile relative error |f − m| / m and RMS of "
+              "log10(f / m) in decades count the (sample, channel) pairs measured above the floor "
+              "given with each table; log_rmse is the square root of the fitting loss.</p>"]
+    parts += [f"<h3>{_esc(n)}</h3><p class=meta>floor {s['floor']:.3g} 1/sr: {s['pairs_above_floor']} of "
+              f"{3 * s['samples']} pairs above it</p>{_score_table(s)}" for n, s in scores]
     parts += ["<h2>Figures</h2>"]
     parts += [f"<figure><img src='{uri}' alt='{_esc(name)}'><figcaption>{_esc(FIGURE_CAPTIONS.get(name, name))}"
               f"</figcaption></figure>" for name, uri in figures]

@@ -60,12 +60,16 @@ def test_seed_fit_then_score_from_the_cli(captures, tmp_path):
     run = kescl("score", out, full, "--json")
     assert run.returncode == 0, run.stderr
     score = json.loads(run.stdout)
-    for key in ("rmse", "log_rmse", "rel_err"):
+    for key in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err", "rms_decades", "floor"):
         assert np.isfinite(score[key]) and score[key] > 0
+    assert score["median_rel_err"] <= score["p90_rel_err"]
+    floored = json.loads(kescl("score", out, full, "--json", "--floor", "1").stdout)
+    assert floored["floor"] == 1.0 and floored["pairs_above_floor"] < score["pairs_above_floor"]
     assert set(score["per_orientation"]) == {"0", "45", "90", "135"}
     assert score["samples"] == len(FULL_REDUCED_POSES)
     table = kescl("score", out, full)
     assert table.returncode == 0 and "psi 135 deg" in table.stdout and "log_rmse" in table.stdout
+    assert "p90 rel" in table.stdout and "rms decades" in table.stdout
 
 
 def test_score_json_matches_the_library(captures, tmp_path):

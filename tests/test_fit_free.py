@@ -174,13 +174,67 @@ def test_losses_follow_their_formulas():
     m = rng.random((50, 3)) + 0.01
     f = m * (1 + 0.1 * rng.standard_normal((50, 3)))
     ci = rng.random(50)
+    r = np.log1p(f * ci[:, None]) - np.log1p(m * ci[:, None])
+    x = m * ci[:, None]
+    x = np.maximum(x, 1e-3 * x.mean())
+    s = 0.2 * x / (1 + x)
     want = {
-        "log": np.mean((np.log1p(f * ci[:, None]) - np.log1p(m * ci[:, None])) ** 2),
+        "log": np.mean(r ** 2),
         "l2": np.mean((f - m) ** 2),
         "rel": np.mean(((f - m) / np.maximum(m, 1e-3 * m.mean())) ** 2),
+        "cauchy": np.mean(s * s * np.log(1 + (r / s) ** 2)),
+        "huber": np.mean(np.where(np.abs(r) <= s, r * r, 2 * s * np.abs(r) - s * s)),
     }
+    assert (np.abs(r) > s).any() and (np.abs(r) < s).any()   # both branches of Huber are exercised
     for name in LOSSES:
         assert get_loss(name).prepare(m, ci)(f) == pytest.approx(want[name], rel=1e-12)
+
+
+def test_score_metrics_follow_their_formulas():
+    from kescl.fit import score_model
+    from kescl.fit.samples import pool
+
+    truth = MODELS["ggx-aniso"](TRUTH["ggx-aniso"])
+    cap = model_capture(truth, HALF_PLAN[::8], noise=0.05, seed=3)
+    cap.value[:5] = 0.0                                   # dark readings: below any floor
+    model = truth.with_params(alpha_x=0.2)
+    samples = pool([cap])
+    f, m = model.reference(samples.wi, samples.wo), samples.value
+    floor = 1e-3 * m.mean()
+    keep = m > floor
+    rel = np.abs(np.maximum(f[keep], floor) - m[keep]) / m[keep]
+    score = score_model(model, cap)
+    assert score["floor"] == pytest.approx(floor, rel=1e-12)
+    assert score["pairs_above_floor"] == keep.sum() <= m.size - 15
+    assert score["median_rel_err"] == pytest.approx(np.median(rel), rel=1e-9)
+    assert score["p90_rel_err"] == pytest.approx(np.quantile(rel, 0.9), rel=1e-9)
+    want = math.sqrt(np.mean(np.log10(np.maximum(f[keep], floor) / m[keep]) ** 2))
+    assert score["rms_decades"] == pytest.approx(want, rel=1e-9)
+
+
+@pytest.mark.parametrize("robust", ["cauchy", "huber"])
+def test_robust_loss_reduces_the_held_out_error_with_10_percent_outliers(robust):
+    """10 % of the readings off by a factor 3 to 10 either way (glints, dust, saturated pixels)."""
+    from kescl.fit import score_model
+
+    truth = MODELS["ggx-aniso"](TRUTH["ggx-aniso"])
+    cap = model_capture(truth, HALF_PLAN[::2], noise=0.01, seed=4)
+    rng = np.random.default_rng(4)
+    bad = rng.random(cap.n) < 0.10
+    factor = np.exp(rng.uniform(np.log(3.0), np.log(10.0), bad.sum()) * rng.choice([-1.0, 1.0], bad.sum()))
+    cap.value[bad] *= factor[:, None]
+    held_out = model_capture(truth, FULL_REDUCED_POSES[1::2], noise=0.01, seed=5)
+    scores = {}
+    for loss in ("log", robust):
+        model, prov = fit_model([cap], "ggx-aniso", loss=loss, progress=False)
+        assert prov["fit"]["loss"]["name"] == loss
+        scores[loss] = score_model(model, held_out)
+    plain, rob, ideal = scores["log"], scores[robust], score_model(truth, held_out)
+    # measured: log 0.169 median / 0.069 decades; cauchy 0.012 / 0.007; huber 0.050 / 0.023
+    assert rob["rms_decades"] < 0.4 * plain["rms_decades"], (plain["rms_decades"], rob["rms_decades"])
+    assert rob["median_rel_err"] < 0.35 * plain["median_rel_err"]
+    if robust == "cauchy":   # redescending: the outliers lose their pull, the fit comes near the truth's
+        assert rob["median_rel_err"] < 2.0 * ideal["median_rel_err"]
 
 
 def test_objective_runs_the_opencl_kernel_in_float64():

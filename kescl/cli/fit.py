@@ -10,7 +10,7 @@ import click
 from kescl.cli.base import main
 from kescl.errors import KesclError
 
-LOSS_CHOICES = ("log", "l2", "rel")
+LOSS_CHOICES = ("log", "l2", "rel", "cauchy", "huber")
 
 
 def _parse_fix(items) -> dict:
@@ -38,7 +38,8 @@ def fit_options(f):
                      help="GLOBAL+LOCAL or LOCAL, e.g. GN_CRS2_LM+LN_BOBYQA (default), G_MLSL_LDS+LN_SBPLX, "
                           "GN_DIRECT_L+LD_LBFGS, LN_BOBYQA."),
         click.option("--loss", type=click.Choice(LOSS_CHOICES), default="log", show_default=True,
-                     help="log: cosine-weighted log, l2: plain L2, rel: relative L2 (formats/losses.md)."),
+                     help="log: cosine-weighted log, l2: plain L2, rel: relative L2, cauchy/huber: the log "
+                          "residual under a robust loss, for captures with outliers (formats/losses.md)."),
         click.option("--seed", "rng_seed", type=int, default=0, show_default=True,
                      help="Random seed of the global stage and extra starts."),
         click.option("--starts", type=click.IntRange(1, 64), default=None,
@@ -106,8 +107,11 @@ def fit(captures, model_name, output, init_file, **options):
 @click.argument("model_file", type=click.Path(dir_okay=False))
 @click.argument("captures", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
-def score(model_file, captures, as_json):
-    """Report a model's error against captures: RMSE, log-RMSE, relative error, per orientation.
+@click.option("--floor", type=click.FloatRange(min=0.0, min_open=True), default=None, metavar="1/SR",
+              help="Measured values at or below this are left out of the median/p90 relative error and "
+                   "RMS decades (default: 1e-3 x the mean measured value).")
+def score(model_file, captures, as_json, floor):
+    """Report a model's error: median and 90th-percentile relative error, RMS decades, RMSE, log-RMSE.
 
     Definitions: formats/losses.md ("Scores"). With several captures the
     samples are pooled.
@@ -118,7 +122,7 @@ def score(model_file, captures, as_json):
     from kescl.models import load_model
 
     model = load_model(model_file)
-    result = score_model(model, [read_capture(p) for p in captures])
+    result = score_model(model, [read_capture(p) for p in captures], floor)
     result = {"model_file": model_file, "captures": list(captures), **result}
     if as_json:
         click.echo(json.dumps(result))

@@ -178,7 +178,8 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         "fixed": sorted(p.fix),
         "held": p.held,
         "stages": result["stages"],
-        "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "per_orientation", "per_incidence")},
+        "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err",
+                                        "rms_decades", "floor", "per_orientation", "per_incidence")},
     }
     if result["note"]:
         fit["note"] = result["note"]

@@ -23,25 +23,38 @@ import numpy as np
 from kescl.errors import KesclError
 
 REL_FLOOR_FRACTION = 1e-3  # relative L2 divides by max(m, this x the mean measured value)
+# Scale of the robust losses: a relative deviation of the reading. The log residual of a reading
+# off by a fraction e is about e x / (1 + x), x = m cos theta_i, so each pair's scale is
+# s = ROBUST_SCALE x / (1 + x): a 1 % noise counts as in the log loss, a reading off by a factor 2
+# or more (a glint, dust, a saturated pixel) little, on the diffuse floor as on the peak. A fixed
+# s did not do that: ln(1 + x) compresses the floor, where x ~ 0.03 turns a factor-3 outlier into
+# a residual of 0.06 (with s = 0.1 the Cauchy fit's held-out error fell only 1.8x, Huber's 1.1x).
+ROBUST_SCALE = 0.2
 
 
 @dataclass(frozen=True)
 class Loss:
     name: str
     formula: str
+    robust: str | None = None   # "cauchy" or "huber": rho applied to the log residual
 
     def prepare(self, measured: np.ndarray, cos_i: np.ndarray) -> "PreparedLoss":
         """Precompute what does not change between evaluations (the measurement's transform)."""
         measured = np.asarray(measured, dtype=np.float64)
         cos_i = np.asarray(cos_i, dtype=np.float64).reshape(-1, 1)
-        if self.name == "log":
+        if self.name == "log" or self.robust:
             scale = np.broadcast_to(np.maximum(cos_i, 0.0), measured.shape).copy()
         elif self.name == "l2":
             scale = np.ones_like(measured)
         else:  # rel
             floor = REL_FLOOR_FRACTION * float(measured.mean())
             scale = 1.0 / np.maximum(measured, floor)
-        return PreparedLoss(self, scale, measured)
+        prepared = PreparedLoss(self, scale, measured)
+        if self.robust:
+            x = measured * scale
+            x = np.maximum(x, REL_FLOOR_FRACTION * float(x.mean()))
+            prepared.robust_scale = (ROBUST_SCALE * x / (1.0 + x)).ravel()
+        return prepared
 
 
 class PreparedLoss:
@@ -50,7 +63,8 @@ class PreparedLoss:
     def __init__(self, loss: Loss, scale: np.ndarray, measured: np.ndarray):
         self.loss = loss
         self.scale = scale
-        self.log = loss.name == "log"
+        self.log = loss.name == "log" or loss.robust is not None
+        self.robust = loss.robust
         self.target = self._transform(measured)
         self.m = measured.size
         self._buf = np.empty_like(measured)
@@ -65,20 +79,36 @@ class PreparedLoss:
         return out
 
     def residuals(self, f: np.ndarray) -> np.ndarray:
-        """r_k as a new (N, 3) array."""
+        """r_k as a new (N, 3) array (before a robust loss's rho)."""
         return self._transform(f) - self.target
 
     def __call__(self, f: np.ndarray) -> float:
         r = self._transform(f, out=self._buf)
         np.subtract(r, self.target, out=r)
         flat = r.ravel()
-        return float(np.dot(flat, flat)) / self.m
+        if self.robust is None:
+            return float(np.dot(flat, flat)) / self.m
+        return float(np.sum(robust_rho(flat, self.robust, self.robust_scale))) / self.m
+
+
+def robust_rho(r: np.ndarray, kind: str, s) -> np.ndarray:
+    """rho(r), equal to r^2 for |r| << s: Cauchy s^2 ln(1 + (r/s)^2), Huber r^2 or 2 s |r| - s^2."""
+    if kind == "cauchy":
+        return s * s * np.log1p((r / s) ** 2)
+    a = np.abs(r)
+    return np.where(a <= s, r * r, 2.0 * s * a - s * s)
 
 
 LOSSES: dict[str, Loss] = {
     "log": Loss("log", "mean over samples and channels of (ln(1 + f cos theta_i) - ln(1 + m cos theta_i))^2"),
     "l2": Loss("l2", "mean over samples and channels of (f - m)^2"),
     "rel": Loss("rel", "mean over samples and channels of ((f - m) / max(m, 1e-3 mean(m)))^2"),
+    "cauchy": Loss("cauchy", "mean over samples and channels of s^2 ln(1 + (r / s)^2), r = ln(1 + f cos theta_i) "
+                   f"- ln(1 + m cos theta_i), s = {ROBUST_SCALE:g} x / (1 + x), x = max(m cos theta_i, "
+                   "1e-3 mean(m cos theta_i))", robust="cauchy"),
+    "huber": Loss("huber", "mean over samples and channels of r^2 where |r| <= s, else 2 s |r| - s^2; r = "
+                  f"ln(1 + f cos theta_i) - ln(1 + m cos theta_i), s = {ROBUST_SCALE:g} x / (1 + x), "
+                  "x = max(m cos theta_i, 1e-3 mean(m cos theta_i))", robust="huber"),
 }
 
 

@@ -41,7 +41,7 @@ def test_ndf_is_normalised(name, grid):
     assert (fabric.ndf(m) * m[:, 2] * dw).sum() == pytest.approx(1.0, abs=2e-3)
 
 
-@pytest.mark.parametrize("name", ["satin", "twill"])
+@pytest.mark.parametrize("name", ["satin", "twill", "acetate"])
 def test_smith_lambda_matches_the_ndf(name, grid):
     """The projected area of visible normals equals cos(theta_o) (Heitz 2014, eq. 15)."""
     m, dw = grid
@@ -67,9 +67,10 @@ def test_brdf_is_reciprocal_positive_and_zero_below_horizon(name, dir_pairs):
     assert np.all(fabric.true_brdf(wi, below) == 0)
 
 
-def test_white_furnace_albedo_is_at_most_one():
+@pytest.mark.parametrize("name", sorted(FABRICS))
+def test_white_furnace_albedo_is_at_most_one(name):
     m, dw = _hemisphere_grid(120, 180)
-    fabric = VirtualFabric("satin")
+    fabric = VirtualFabric(name)
     for theta in (0.0, 45.0, 80.0):
         wi = np.repeat(sph_to_vec(math.radians(theta), 0.3)[None], len(m), axis=0)
         albedo = (fabric.true_brdf(wi, m) * m[:, 2:3] * dw[:, None]).sum(axis=0)
@@ -92,6 +93,30 @@ def test_bias_option_breaks_the_45_135_symmetry():
     np.testing.assert_allclose(_specular_plane(satin, 45.0), _specular_plane(satin, 135.0), rtol=1e-12)
     a, b = _specular_plane(twill, 45.0), _specular_plane(twill, 135.0)
     assert np.max(np.abs(a / b - 1)) > 0.2
+
+
+def test_acetate_has_a_lower_index_and_heavier_slope_tails():
+    """Its NDF along the warp falls faster near the peak and slower far from it than the satin's."""
+    satin, acetate = VirtualFabric("satin"), VirtualFabric("acetate")
+    assert acetate.eta < satin.eta
+    t = np.radians([0.0, 2.0, 50.0])
+    m = np.stack([np.zeros(3), np.sin(t), np.cos(t)], axis=1)   # tilted toward the warp (y)
+    ds, da = satin.ndf(m), acetate.ndf(m)
+    assert da[1] / da[0] < ds[1] / ds[0]          # a sharper core
+    assert da[2] / da[0] > 10.0 * ds[2] / ds[0]   # longer skirts
+
+
+def test_dyed_fibre_lobe_is_coloured_on_the_fibre_cone_and_off_the_mirror():
+    """The dye-tinted lobe lies where t.(wi + wo) = 0 for the warp fibres (t = y), mirror or not."""
+    dyed, satin = VirtualFabric("dyed"), VirtualFabric("satin")
+    # light and camera in the weft-normal plane (wi_y + wo_y = 0), 20 degrees off the mirror direction
+    wi = sph_to_vec(np.radians(40.0), 0.0)[None]
+    wo = sph_to_vec(np.radians(60.0), np.pi)[None]
+    extra = (dyed.true_brdf(wi, wo) - satin.true_brdf(wi, wo))[0] - (dyed.diffuse - satin.diffuse) / math.pi
+    assert extra[0] > 3.0 * extra[2] > 0            # red dye: the lobe is coloured
+    off = sph_to_vec(np.radians(60.0), np.radians(90.0))[None]       # wi_y + wo_y = 0.87
+    far = (dyed.true_brdf(wi, off) - satin.true_brdf(wi, off))[0] - (dyed.diffuse - satin.diffuse) / math.pi
+    assert far[0] < 0.2 * extra[0]
 
 
 def test_unknown_fabric_or_parameter_is_one_sentence():

@@ -49,3 +49,17 @@ def test_noise_is_multiplicative_and_seeded():
     np.testing.assert_array_equal(cap_a.value, cap_b.value)
     ratio = cap_a.value / clean.value
     assert 0.005 < np.std(ratio) < 0.015
+
+
+def test_fit_code_names_no_model():
+    """kescl/fit branches on what a model declares (Model.seed_curves, energy_budget, ...), never on its name."""
+    import re
+    from pathlib import Path
+
+    import kescl.fit
+    from kescl.models import MODELS
+
+    quoted = re.compile("[\"'](" + "|".join(re.escape(n) for n in MODELS) + ")[\"']")
+    for path in sorted(Path(kescl.fit.__file__).parent.glob("*.py")):
+        hits = quoted.findall(path.read_text())
+        assert not hits, (path.name, hits)

@@ -140,3 +140,79 @@ def test_microfacet_seed_fit_reproduces_its_own_specular_plane():
     assert prov["fit"]["error"]["rel_err"] < 0.02
     total = np.asarray(model.params["diffuse"]) + np.asarray(model.params["specular"])
     assert np.all(total <= 1.0 + 1e-12)
+
+
+# --- the diffuse comes out of the curves; dark readings; the four-leaf correction -------------
+
+def _leaf_truth(diffuse):
+    """The example satin, paper form, with the seed's fitted correction a = 4, b = 0.9, c = 50."""
+    return _common_node0(example_model("kes"), diffuse=diffuse, specular=[1.0] * 3, correction_a=4.0,
+                         correction_b=0.9, correction_c=50.0)
+
+
+LEAF = ("correction_a", "correction_b", "correction_c")
+COLOURED = [0.3, 0.04, 0.05]
+
+
+def test_seed_curves_leave_the_diffuse_out_noise_free():
+    """Without separation the curves kept the floor and a, b, c came out 4.14, 0.99, 52.6 (noise-free)."""
+    truth = _leaf_truth(COLOURED)
+    spec, full = model_capture(truth, SPECULAR_POSES), model_capture(truth, FULL_REDUCED_POSES)
+    model, prov = fit_model([spec, full], "kes", progress=False)
+    for key in LEAF:
+        assert model.params[key] == pytest.approx(truth.params[key], rel=1e-3), key
+    np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=2e-3)
+    for name in CURVE_NAMES:     # the curves are the specular part alone
+        np.testing.assert_allclose(model.params[name], truth.params[name], rtol=2e-3)
+    assert prov["fit"]["seed_curves"]["diffuse_removed"] == pytest.approx(np.mean(COLOURED), rel=2e-3)
+
+
+def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_percent_noise():
+    """1 % noise on both captures. The estimate is noise-limited, not biased: over noise seeds 10..17
+    (fit seeds 0..7) a and c stayed within 0.6 % and b had a spread of 0.75 % (one draw of eight at
+    -1.2 %), as without any diffuse on the same draws (b 0.889 and 0.911 at the extremes, spread
+    0.7 %); this is draw 13/23 (fit seed 3). At draw 10/20 the loss at the fit, 5.394e-6, is below
+    the loss at the true parameters, 5.518e-6: the optimum itself lies there."""
+    truth = _leaf_truth(COLOURED)
+    spec = model_capture(truth, SPECULAR_POSES, noise=0.01, seed=13)
+    full = model_capture(truth, FULL_REDUCED_POSES, noise=0.01, seed=23)
+    model, prov = fit_model([spec, full], "kes", seed=3, progress=False)
+    for key in LEAF:
+        assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
+    np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=0.02)
+
+
+def test_zero_readings_fit_and_are_reported(tmp_path):
+    """The two dark rows of a CSV capture at psi = 90, theta_h = 30 (both sides of the mirror)."""
+    cap = fabric_capture(SPECULAR_POSES, noise=0.005, seed=2)
+    dark = np.isin([tuple(p) for p in SPECULAR_POSES.tolist()], [(75.0, 90.0, 15.0, 270.0),
+                                                                  (15.0, 90.0, 75.0, 270.0)]).all(axis=1)
+    assert dark.sum() == 2
+    cap.value[dark] = 0.0
+    for name in ("kes", "kes-microfacet"):
+        model, prov = fit_model([cap], name, optimizer="LN_BOBYQA", starts=1, progress=False)
+        report = prov["fit"]["seed_curves"]
+        assert report["dark_readings"] == 2 and report["floored_nodes"] == {"rho_90": [30.0]}
+        lo = {p.name: p for p in model.schema}["rho_90"].lo
+        assert min(model.params["rho_90"]) >= lo                      # inside the schema
+        if name == "kes":                                             # (kes-microfacet rescales its curves)
+            assert min(model.params["rho_90"]) == lo
+
+
+def test_isotropic_capture_fits_a_four_leaf_amplitude_within_noise_of_zero(dir_pairs):
+    """An isotropic satin (the four curves equal, no correction) at 1 % noise: the fitted correction
+    changes the model nowhere on the hemisphere by more than a few noise widths. (On an isotropic GGX
+    lobe, which the paper form does not share, the fit took a = -0.48 with b = 0, u^0 = 1: the
+    correction then absorbs form error, not noise.)"""
+    base = example_model("kes")
+    iso = base.with_params(**{n: base.params["rho_0"] for n in CURVE_NAMES}, diffuse=[0.05] * 3,
+                           specular=[1.0] * 3, correction_a=0.0)
+    spec = model_capture(iso, SPECULAR_POSES, noise=0.01, seed=5)
+    full = model_capture(iso, FULL_REDUCED_POSES, noise=0.01, seed=6)
+    model, prov = fit_model([spec, full], "kes", progress=False)
+    assert "correction_a" not in prov["fit"]["held"]
+    wi, wo = dir_pairs
+    with_leaf = model.reference(wi, wo)[:, 0]
+    without = model.with_params(correction_a=0.0).reference(wi, wo)[:, 0]
+    amplitude = float(np.max(np.abs(with_leaf / without - 1.0)))
+    assert amplitude < 0.03, (model.params["correction_a"], model.params["correction_b"], amplitude)

@@ -31,6 +31,30 @@ masking-shadowing function"): the slope distribution P22(p, q) is a mixture of
   int_a^inf (x - a) N(x) dx = s * (pdf(z) - z * Q(z)), z = (a - mu) / s.
 
 Every factor is symmetric in wi and wo, so the BRDF is reciprocal.
+
+Fabrics whose physics kescl's models do not share (beyond the Smith masking
+from the fibre NDF that every preset has, where kes-microfacet assumes
+V-cavity masking):
+
+* ``acetate``: a lower index (eta = 1.48) and a heavy-tailed dispersion of
+  fibre slopes: each facet's Gaussian becomes a scale mixture
+  (``slope_scales`` x the spreads, weights ``slope_scale_weights``), so the
+  lobe has a sharp core and long skirts that no single Gaussian, Beckmann or
+  GGX width follows. Lambda stays exact (still a Gaussian mixture).
+* ``dyed``: light that enters the fibres and leaves tinted by the dye, on the
+  fibres' specular cone (Kajiya-Kay / Marschner's TT-TRT cone, without its
+  azimuthal structure): for a fibre along unit t,
+
+      f_fibre = fibre_albedo / pi * exp(-(t.(wi + wo))^2 / (2 fibre_spread^2))
+
+  summed over warp and weft with their weights. It is coloured where the
+  surface reflection is white, and lies off the specular plane's half-vector
+  structure, so only the diffuse colour and off-plane samples can follow it.
+  Each term is at most a Lambertian of albedo ``fibre_albedo``, so energy stays
+  bounded, and it is symmetric in wi and wo.
+* ``retro_albedo`` (any preset; ``dyed`` uses a little): a retro-reflective
+  lobe, retro_albedo / pi * exp(-(1 - wi.wo) / retro_width), light sent back
+  toward the source by fibre loops; bounded and reciprocal the same way.
 """
 
 from __future__ import annotations
@@ -52,6 +76,12 @@ _DEFAULTS = dict(
     roughness=0.10,                    # slope spread across the fibre (surface roughness, yarn curvature)
     axis_spread=0.07,                  # slope spread along the fibre (float curvature)
     bias_deg=0.0,                      # warp floats lean this far from the y axis toward x
+    slope_scales=(1.0,),               # scale mixture of the slope spreads (heavy tails)...
+    slope_scale_weights=(1.0,),        # ...and its weights (sum to 1)
+    fibre_albedo=(0.0, 0.0, 0.0),      # dye-tinted fibre-scattering lobe on the fibres' cone, RGB
+    fibre_spread=0.25,                 # width of that lobe in t.(wi + wo)
+    retro_albedo=(0.0, 0.0, 0.0),      # retro-reflective lobe, RGB
+    retro_width=0.05,                  # its width in 1 - wi.wo
 )
 
 FABRICS: dict[str, dict] = {
@@ -59,6 +89,10 @@ FABRICS: dict[str, dict] = {
     "twill": dict(warp_weight=0.65, bias_deg=12.0, axis_spread=0.09),
     "plain": dict(warp_weight=0.50, axis_spread=0.15, roughness=0.14,
                   diffuse=(0.30, 0.05, 0.04)),
+    "acetate": dict(eta=1.48, roughness=0.08, axis_spread=0.05, slope_scales=(0.6, 1.0, 2.6),
+                    slope_scale_weights=(0.45, 0.40, 0.15), diffuse=(0.03, 0.03, 0.035)),
+    "dyed": dict(diffuse=(0.06, 0.02, 0.015), fibre_albedo=(0.30, 0.06, 0.03), fibre_spread=0.25,
+                 retro_albedo=(0.04, 0.02, 0.015), retro_width=0.05),
 }
 
 _CREST_SAMPLES = 24  # quadrature points along the rounded crest (smoothed by `roughness`)
@@ -100,10 +134,19 @@ class VirtualFabric:
         self.params = params
         self.eta = float(params["eta"])
         self.diffuse = np.asarray(params["diffuse"], dtype=np.float64).reshape(3)
+        self.fibre_albedo = np.asarray(params["fibre_albedo"], dtype=np.float64).reshape(3)
+        self.retro_albedo = np.asarray(params["retro_albedo"], dtype=np.float64).reshape(3)
+        scales = np.asarray(params["slope_scales"], dtype=np.float64)
+        scale_w = np.asarray(params["slope_scale_weights"], dtype=np.float64)
         if not (self.eta > 1.0 and np.all(self.diffuse >= 0) and np.all(self.diffuse < 1)
                 and 0.0 <= params["warp_weight"] <= 1.0 and params["roughness"] > 0
                 and params["axis_spread"] > 0 and params["flatten"] > 0
-                and params["corner_radius"] >= 0):
+                and params["corner_radius"] >= 0
+                and scales.shape == scale_w.shape and scales.ndim == 1 and np.all(scales > 0)
+                and np.all(scale_w >= 0) and abs(scale_w.sum() - 1.0) < 1e-9
+                and np.all(self.fibre_albedo >= 0) and np.all(self.retro_albedo >= 0)
+                and np.all(self.diffuse + self.fibre_albedo + self.retro_albedo < 1)
+                and params["fibre_spread"] > 0 and params["retro_width"] > 0):
             raise KesclError(f"virtual fabric '{name}' has out-of-range parameters {params}.")
         self._build_mixture()
 
@@ -113,18 +156,21 @@ class VirtualFabric:
         slopes, widths = _cross_section_slopes(p["flatten"], p["corner_radius"])
         weights, means, covs = [], [], []
         layers = ((p["warp_weight"], 90.0 - p["bias_deg"]), (1.0 - p["warp_weight"], 0.0))
+        self._fibre_axes = []                               # (weight, unit axis in 3D) per layer
         for layer_weight, axis_deg in layers:
             if layer_weight == 0.0:
                 continue
             a = math.radians(axis_deg)
             along = np.array([math.cos(a), math.sin(a)])    # fibre axis in the x-y plane
             across = np.array([math.sin(a), -math.cos(a)])  # across the fibre
-            cov = (p["roughness"] ** 2 * np.outer(across, across)
-                   + p["axis_spread"] ** 2 * np.outer(along, along))
-            for s, w in zip(slopes, widths):
-                weights.append(layer_weight * w)
-                means.append(s * across)
-                covs.append(cov)
+            self._fibre_axes.append((layer_weight, np.array([along[0], along[1], 0.0])))
+            for k, kw in zip(p["slope_scales"], p["slope_scale_weights"]):
+                cov = k * k * (p["roughness"] ** 2 * np.outer(across, across)
+                               + p["axis_spread"] ** 2 * np.outer(along, along))
+                for s, w in zip(slopes, widths):
+                    weights.append(layer_weight * w * kw)
+                    means.append(s * across)
+                    covs.append(cov)
         self._w = np.array(weights)
         self._mu = np.array(means)
         self._cov = np.array(covs)
@@ -191,6 +237,14 @@ class VirtualFabric:
         spec = (self.fresnel(np.einsum("ni,ni->n", wi, h)) * self.ndf(h)
                 / (1.0 + self.smith_lambda(wi) + self.smith_lambda(wo)) / (4.0 * ci * co))
         out[ok] = self.diffuse / math.pi + spec[:, None]
+        if np.any(self.fibre_albedo > 0):
+            s = wi + wo
+            cone = sum(w * np.exp(-0.5 * (s @ t / self.params["fibre_spread"]) ** 2)
+                       for w, t in self._fibre_axes)
+            out[ok] += (cone / math.pi)[:, None] * self.fibre_albedo
+        if np.any(self.retro_albedo > 0):
+            retro = np.exp(-(1.0 - np.einsum("ni,ni->n", wi, wo)) / self.params["retro_width"])
+            out[ok] += (retro / math.pi)[:, None] * self.retro_albedo
         return out
 
     def describe(self) -> str:

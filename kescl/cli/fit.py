@@ -96,6 +96,12 @@ def fit(captures, model_name, output, init_file, **options):
     click.echo(f"kescl fit: wrote {output}: {model_name} ({f['mode']} mode) on {f['samples']} samples, "
                f"{f['loss']['name']} loss {f['loss']['value']:.4g}, {f['evaluations']} evaluations in "
                f"{f['wall_s']:.1f} s ({f['optimizer']['name']})", err=True)
+    seed = f.get("seed_curves") or {}
+    if seed.get("floored_nodes"):
+        where = "; ".join(f"{name} at theta_h {', '.join(f'{t:g}' for t in ts)} deg"
+                          for name, ts in seed["floored_nodes"].items())
+        click.echo(f"kescl fit: {seed['dark_readings']} dark or zero reading(s) on the specular plane; "
+                   f"curve node(s) raised to the model's lower bound: {where}.", err=True)
     reasons: dict[str, list[str]] = {}
     for name, why in f["held"].items():
         reasons.setdefault(why, []).append(name)

@@ -41,7 +41,7 @@ def _least_squares_run(problem) -> dict:
 
     p = problem
     t0 = time.perf_counter()
-    space = ParameterSpace(p.cls, p.params, p.free, p.per_channel)
+    space = ParameterSpace(p.cls, p.params, p.free, p.per_channel, p.derive)
     prepared = p.loss.prepare(p.samples.value, p.samples.wi[:, 2])
     root_m = math.sqrt(prepared.m)
     trace, state = [], {"n": 0, "best": math.inf}
@@ -61,7 +61,7 @@ def _least_squares_run(problem) -> dict:
             "status": int(res.status), "message": res.message}
 
 
-def bench_fit(captures, model_name: str = "ggx-aniso", loss: str = "log", seed: int = 0, names=None,
+def bench_fit(captures, model_name: str, loss: str = "log", seed: int = 0, names=None,
               optimizers: list[str] | None = None, echo=None) -> list[dict]:
     """One dict per optimizer choice, one for the peer, and a summary; also passed to ``echo`` as they finish."""
     say = echo or (lambda line: None)

@@ -14,33 +14,38 @@ from kescl.fit import free as free_mode
 from kescl.fit.losses import get_loss
 from kescl.fit.samples import pool
 from kescl.fit.score import score_samples
-from kescl.fit.seed import sample_angles, seed_curves
-from kescl.models import Model, get_model_class
-from kescl.models.kes import CURVE_NAMES
+from kescl.fit.seed import SpecularSeed, sample_angles
+from kescl.models import MODELS, Model, get_model_class
 
-KES_MODELS = ("kes", "kes-microfacet")
 MODES = ("auto", "seed", "free")
 RGB_MODES = ("auto", "per-channel", "achromatic")
 FRESNEL_MIN_THETA_D_SPAN_DEG = 5.0   # below this the Fresnel index only rescales (degenerate with specular)
-LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to inform the eq. (3) correction
-CORRECTION = ("correction_a", "correction_b", "correction_c")
+LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to inform the four-leaf correction
 
 
-def _held_by_data(samples, free: list[str]) -> dict:
+def seeded_models() -> list[str]:
+    """The registry models whose curves seed mode builds (Model.seed_curves)."""
+    return [name for name, cls in MODELS.items() if cls.seed_curves]
+
+
+def _held_by_data(cls, samples, free: list[str]) -> dict:
     """Free parameters the samples cannot determine, with the reason (they stay at their start value)."""
     ang = sample_angles(samples.wi, samples.wo)
     held = {}
-    if "eta" in free and np.ptp(ang["theta_d"]) < FRESNEL_MIN_THETA_D_SPAN_DEG:
-        held["eta"] = (f"the samples' theta_d span less than {FRESNEL_MIN_THETA_D_SPAN_DEG:g} degrees (all "
-                       f"near {np.median(ang['theta_d']):.0f}), where Fresnel only rescales the specular term")
-    if any(c in free for c in CORRECTION):
+    if np.ptp(ang["theta_d"]) < FRESNEL_MIN_THETA_D_SPAN_DEG:
+        for name in cls.fresnel_params:
+            if name in free:
+                held[name] = (f"the samples' theta_d span less than {FRESNEL_MIN_THETA_D_SPAN_DEG:g} degrees "
+                              f"(all near {np.median(ang['theta_d']):.0f}), where Fresnel only rescales the "
+                              f"specular term")
+    if any(c in free for c in cls.leaf_params):
         tilted = ang["theta_h"] > 1.0
         sin4 = np.abs(np.sin(np.radians(4.0 * ang["psi"][tilted])))
         if sin4.size == 0 or sin4.max() < LEAF_MIN_SIN4:
-            for c in CORRECTION:
+            for c in cls.leaf_params:
                 if c in free:
                     held[c] = ("every sample lies on the four measured orientations, where the "
-                               "four-leaf correction of eq. (3) vanishes")
+                               "four-leaf correction vanishes")
     return held
 
 
@@ -75,6 +80,8 @@ class FitProblem:
     loss: object
     optimizer: free_mode.Optimizer
     seed_report: dict | None
+    seed: SpecularSeed | None = None     # seed mode: the curves follow the fitted diffuse
+    derive: object = None
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
@@ -87,34 +94,41 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
         raise KesclError(f"unknown fit mode '{mode}'; choose one of {', '.join(MODES)}.")
     if rgb not in RGB_MODES:
         raise KesclError(f"unknown RGB mode '{rgb}'; choose one of {', '.join(RGB_MODES)}.")
-    is_kes = model_name in KES_MODELS
+    seeded = bool(cls.seed_curves)
     if mode == "auto":
-        mode = "seed" if is_kes else "free"
-    if mode == "seed" and not is_kes:
-        raise KesclError(f"seed mode builds the KES curves and applies to {' and '.join(KES_MODELS)} only; "
-                         f"fit '{model_name}' with --mode free.")
-    if free_curves and not (is_kes and mode == "free"):
-        raise KesclError(f"--free-curves applies to {' and '.join(KES_MODELS)} in --mode free only.")
+        mode = "seed" if seeded else "free"
+    if mode == "seed" and not seeded:
+        raise KesclError(f"seed mode builds the KES curves and applies to {' and '.join(seeded_models())} "
+                         f"only; fit '{model_name}' with --mode free.")
+    if free_curves and not (seeded and mode == "free"):
+        raise KesclError(f"--free-curves applies to {' and '.join(seeded_models())} in --mode free only.")
     loss_fn = get_loss(loss)
     opt = free_mode.parse_optimizer(optimizer, model_name, starts)
     fix = dict(fix or {})
     samples = pool(captures, names)
     params = _start_params(cls, init, fix)
 
-    seed_report = None
-    if is_kes and (mode == "seed" or params[CURVE_NAMES[0]] is None):
+    seed_report = seed = derive = None
+    curve_names = tuple(cls.seed_curves)
+    if seeded and (mode == "seed" or params[curve_names[0]] is None):
         try:
-            curves, seed_report = seed_curves(samples, model_name, smooth)
+            seed = SpecularSeed(samples, cls, smooth)
         except KesclError as exc:
             if mode == "seed":
                 raise
             raise KesclError(f"free mode for {model_name} starts from curves it could not build ({exc}) "
                              f"Give a specular capture, or --init a model file.") from None
-        params.update(curves)
+        diffuse0 = float(np.mean(params[cls.diffuse_param])) if cls.diffuse_param else 0.0
+        params.update(seed.curves(diffuse0))
+        seed_report = seed.report(diffuse0)
+        if mode == "seed" and cls.diffuse_param:
+            derive = seed.derive(cls.diffuse_param)
+        else:
+            seed = None
     params = cls(params, source="the fit's starting point").to_dict()["params"]
 
     schema = {p.name: p for p in cls.schema}
-    structural = ("theta_h_step_deg",) + (CURVE_NAMES if mode == "seed" else ())
+    structural = ((cls.curve_step_param,) if cls.curve_step_param else ()) + (curve_names if mode == "seed" else ())
     extra = [n for n in free if n not in schema]
     if extra:
         raise KesclError(f"--free names unknown parameter(s) {', '.join(extra)} of model '{model_name}'.")
@@ -123,9 +137,9 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
         raise KesclError(f"{', '.join(asked)} cannot be fitted in {mode} mode (the seed curves and their "
                          f"theta_h nodes come from the specular capture); use --mode free --free-curves.")
     wanted = [p.name for p in cls.schema if p.fit or p.name in free
-              or (free_curves and p.name in CURVE_NAMES)]
+              or (free_curves and p.name in curve_names)]
     wanted = [n for n in wanted if n not in fix and n not in structural]
-    held = {k: v for k, v in _held_by_data(samples, wanted).items() if k not in free}
+    held = {k: v for k, v in _held_by_data(cls, samples, wanted).items() if k not in free}
     free_names = [n for n in wanted if n not in held]
 
     per_channel = rgb == "per-channel" or (rgb == "auto" and not samples.achromatic)
@@ -135,7 +149,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
         raise KesclError(f"{samples.n} sample(s) cannot determine {coords} free coordinates of "
                          f"'{model_name}'; give more samples or --fix some parameters.")
     return FitProblem(cls, mode, samples, params, free_names, held, fix, per_channel, loss, loss_fn, opt,
-                      seed_report)
+                      seed_report, seed, derive)
 
 
 def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time: float | None = None,
@@ -149,7 +163,7 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     try:
         result = free_mode.optimise(p.cls, p.params, p.free, p.samples, p.loss, p.optimizer, seed=seed,
                                     rgb_per_channel=p.per_channel, max_time=max_time,
-                                    on_eval=lambda n: bar.update(1), t0=t0)
+                                    on_eval=lambda n: bar.update(1), t0=t0, derive=p.derive)
     finally:
         bar.close()
     model = _checked_model(p.cls, result["params"])
@@ -183,9 +197,11 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     }
     if result["note"]:
         fit["note"] = result["note"]
-    if p.seed_report is not None:
+    if p.seed is not None:   # the curves as fitted: the diffuse that came out of them
+        fit["seed_curves"] = p.seed.report(float(np.mean(model.params[p.cls.diffuse_param])))
+    elif p.seed_report is not None:
         fit["seed_curves"] = p.seed_report
-    if p.cls.name in KES_MODELS:
+    if hasattr(model, "poles"):
         fit["poles_theta_h_deg"] = model.poles().tolist()
     return model, {"kescl": __version__, "created": utc_now(), "fit": fit}, result
 
@@ -197,10 +213,10 @@ def fit_model(captures, model_name: str, mode: str = "auto", optimizer: str | No
               max_time: float | None = None) -> tuple[Model, dict]:
     """Fit ``model_name`` to ``captures``; returns the model and its provenance (formats/losses.md).
 
-    mode: "seed" (kes, kes-microfacet: the four curves from the specular-plane
-    samples, the rest fitted), "free" (every fit=True parameter, plus ``free``
-    and, with ``free_curves``, the KES curves), "auto" (seed for the KES
-    models, free for the others). ``fix`` holds parameters at given values;
+    mode: "seed" (models that declare ``seed_curves``: the four curves from the
+    specular-plane samples less the fitted diffuse, the rest fitted), "free"
+    (every fit=True parameter, plus ``free`` and, with ``free_curves``, the
+    curves), "auto" (seed where the model has seed curves, else free). ``fix`` holds parameters at given values;
     ``init`` gives the starting point; ``names`` label the captures in
     messages and provenance.
     """
@@ -221,4 +237,4 @@ def _checked_model(cls, params: dict) -> Model:
     return model
 
 
-__all__ = ["fit_model", "prepare_fit", "run_fit", "FitProblem", "KES_MODELS", "MODES"]
+__all__ = ["fit_model", "prepare_fit", "run_fit", "FitProblem", "MODES", "seeded_models"]

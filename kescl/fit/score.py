@@ -31,8 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from kescl.fit.samples import Samples, pool
-from kescl.fit.seed import nearest_orientation, sample_angles
-from kescl.models.kes import ORIENTATIONS_DEG
+from kescl.fit.seed import ORIENTATIONS_DEG, nearest_orientation, sample_angles
 
 INCIDENCE_BIN_DEG = 15.0
 FLOOR_FRACTION = 1e-3   # default floor of the relative metrics: this x the mean measured value

@@ -9,18 +9,20 @@ capture imported from CSV works as well as a native one:
   mod 180 degrees (at theta_h = 0, where phi_h is undefined, the azimuth of the
   plane of incidence), matched to 0, 45, 90 or 135 degrees.
 
-Each sample's curve value is its channel-mean BRDF divided by the model form's
-own specular-plane factor s(wi, wo) (the form evaluated with flat unit curves,
-so the geometry is never written twice): s = 1 at ideal poses for the paper form
-``kes``, whose curves are then the measured BRDF as it is, diffuse included;
-for ``kes-microfacet`` s = F G / (4 pi cos theta_i cos theta_o), and the curve
-is rescaled to the measured peak (the form normalises its distribution, so the
-scale is immaterial). The diffuse floor stays in the curves for both forms:
-on the virtual satin, subtracting half or all of the smallest specular-plane
-value first raised the kes-microfacet hemisphere log-RMSE from 0.019 to 0.023
-and 0.042 (the latter with poles at five nodes). The cost: a bright diffuse
-fabric's floor, read as microfacets behind Fresnel, can need more specular
-than the energy bound diffuse + specular <= 1 allows.
+Each sample's curve value is its channel-mean BRDF, less the channel-mean
+diffuse term rho_d / pi, divided by the model form's own specular-plane factor
+s(wi, wo) (the form evaluated with flat unit curves and its ``seed_neutral``
+values, so the geometry is never written twice): s = 1 at ideal poses for the
+paper form, whose curves are then the measured specular BRDF; for a form with
+a normalised distribution (``curves_normalised``) s = F G / (4 pi cos theta_i
+cos theta_o), and the curves are rescaled to the measured peak (only their
+shape matters). The diffuse comes out jointly with the fit: the curves are a
+function of the fitted rho_d (:meth:`SpecularSeed.curves`, recomputed at every
+evaluation), so the distribution never carries the floor. A node keeps at
+least SUBTRACT_KEEP of its reading, so no trial diffuse empties a curve.
+Dark or zero readings are accepted: a node whose value is below the schema's
+lower bound is raised to it, and the report lists it (``floored_nodes``,
+``dark_readings``).
 
 The two sides of the mirror direction (equal |theta_h|) and repeats are
 averaged (Step 1); at theta_h = 0, where the half vector is the normal and
@@ -37,14 +39,16 @@ import numpy as np
 
 from kescl.errors import KesclError
 from kescl.fit.samples import Samples, pool
-from kescl.models.kes import CURVE_NAMES, ORIENTATIONS_DEG
+
+ORIENTATIONS_DEG = (0, 45, 90, 135)   # the seed's four measured orientations (Step 1)
+CURVE_LABELS = tuple(f"rho_{p}" for p in ORIENTATIONS_DEG)  # curve names without a model
+SUBTRACT_KEEP = 1e-3        # a node keeps at least this share of its reading when the diffuse comes out
 
 ORIENTATION_TOL_DEG = 3.0   # |psi - label| for a specular-plane sample to count at that orientation
 THETA_D_TOL_DEG = 1.0       # |theta_d - 45| of a specular-plane sample
 PLANE_TOL_DEG = 1.0         # how far wo may lie out of the plane of wi and the normal
 NODE_DECIMALS = 3           # theta_h (degrees) rounded to this many decimals groups samples into nodes
-CURVE_FLOOR = 1e-8          # the kes schema's lower bound of a curve value
-STEP_RANGE_DEG = (0.1, 15.0)  # the kes schema's bounds of theta_h_step_deg
+CURVE_FLOOR = 1e-8          # a curve value's lower bound when no model says otherwise
 
 
 def _as_samples(data) -> Samples:
@@ -94,23 +98,19 @@ def nearest_orientation(psi_deg) -> np.ndarray:
     return np.asarray(ORIENTATIONS_DEG)[k]
 
 
-def _unit_curve_model(model_name: str):
-    """The form with flat unit curves, no diffuse, unit specular, no correction (its factor s)."""
-    from kescl.models import get_model_class
-
-    cls = get_model_class(model_name)
+def _unit_curve_model(cls):
+    """The form with flat unit curves and its seed_neutral values (its specular-plane factor s)."""
     flat = [1.0] * 7                       # nodes 0..90 degrees: no tail rule, no poles
-    params = {"theta_h_step_deg": 15.0, **{n: flat for n in CURVE_NAMES},
-              "diffuse": [0.0] * 3, "specular": [1.0] * 3, "correction_a": 0.0}
+    params = {cls.curve_step_param: 15.0, **{n: flat for n in cls.seed_curves}, **cls.seed_neutral}
     return cls(params, source="seed mode")
 
 
 def _smooth_log(rho: np.ndarray, passes: int) -> np.ndarray:
     """``passes`` times the [1 2 1]/4 filter on ln rho along theta_h (even at 0, linear at the end)."""
+    if passes <= 0 or rho.size < 3:
+        return rho                          # exp(log(x)) need not give x back
     y = np.log(rho)
     for _ in range(passes):
-        if y.size < 3:
-            break
         lo = y[1]                          # the curve is even in theta_h: rho(-step) = rho(step)
         hi = 2.0 * y[-1] - y[-2]           # continue the last slope
         padded = np.concatenate([[lo], y, [hi]])
@@ -123,88 +123,149 @@ def _names(samples: Samples) -> str:
     return ", ".join(files) if files else "the given capture(s)"
 
 
-def seed_curves(data, model_name: str = "kes", smooth: int = 0) -> tuple[dict, dict]:
-    """The four KES curves and the theta_h step as model params, and a report of how they were made."""
-    from kescl.cl.evaluate import evaluate
+class SpecularSeed:
+    """The specular-plane samples, grouped into curve nodes once; :meth:`curves` for any diffuse.
 
-    samples = _as_samples(data)
-    ang = sample_angles(samples.wi, samples.wo)
-    label = nearest_orientation(ang["psi"])
-    near = np.abs(((ang["psi"] - label + 90.0) % 180.0) - 90.0) <= ORIENTATION_TOL_DEG
-    use = ang["specular_plane"] & near
-    # theta_h = 0 is the same pose at every orientation; its psi is the plane of incidence.
-    where = _names(samples)
-    if not use.any():
-        raise KesclError(f"{where}: no sample lies in the specular plane (light and camera 90 degrees "
-                         f"apart in one plane through the normal), which seed mode needs; capture with "
-                         f"--plan specular, or fit with --mode free.")
-    s = evaluate(_unit_curve_model(model_name), samples.wi[use], samples.wo[use]).mean(axis=1)
-    rho = samples.value[use].mean(axis=1) / np.maximum(s, 1e-300)
-    theta = np.round(ang["theta_h"][use], NODE_DECIMALS)
-    lab = label[use]
+    ``model_cls``: a model class with ``seed_curves`` (its curve names, bounds,
+    specular-plane factor and normalisation), or None for the measured curves
+    as they are (s = 1, the labels rho_0 ... rho_135).
+    """
 
-    missing = [psi for psi in ORIENTATIONS_DEG if not np.any(lab == psi)]
-    if missing:
-        which = " and ".join(f"{p} degrees" for p in missing)
-        raise KesclError(f"{where}: no specular-plane sample lies at the orientation {which} (half "
-                         f"vector at that azimuth from the weft, mod 180); seed mode needs all four of "
-                         f"0, 45, 90 and 135 degrees.")
-    per = {}
-    for psi, name in zip(ORIENTATIONS_DEG, CURVE_NAMES):
-        at = lab == psi
-        nodes = np.unique(theta[at])
-        if nodes.size < 2:
-            raise KesclError(f"{where}: the specular-plane samples at the {psi} degree orientation lie at "
-                             f"one theta_h only ({nodes[0]:g} degrees); the KES curves need at least two.")
-        # theta_h = 0 is one pose family for every orientation (h = normal, psi undefined):
-        # its node pools them all, so the curves agree there and the model is isotropic at 0.
-        mean = np.array([rho[(theta == 0.0) if t == 0.0 else at & (theta == t)].mean() for t in nodes])
-        per[name] = (nodes, np.maximum(mean, CURVE_FLOOR), int(at.sum()))
+    def __init__(self, data, model_cls=None, smooth: int = 0):
+        from kescl.cl.evaluate import evaluate
 
-    all_nodes = np.unique(np.concatenate([v[0] for v in per.values()]))
-    gaps = np.diff(all_nodes)
-    gaps = gaps[gaps > 10.0 ** -NODE_DECIMALS]
-    step = round(float(np.median(gaps)), NODE_DECIMALS)
-    if not STEP_RANGE_DEG[0] <= step <= STEP_RANGE_DEG[1]:
-        raise KesclError(f"{where}: the specular-plane samples lie {step:g} degrees apart in theta_h; the "
-                         f"KES curves need a spacing between {STEP_RANGE_DEG[0]:g} and "
-                         f"{STEP_RANGE_DEG[1]:g} degrees.")
-    top = min(v[0][-1] for v in per.values())
-    n = int(math.floor(top / step + 1e-6)) + 1
-    if n < 2:
-        raise KesclError(f"{where}: the specular-plane samples reach only theta_h = {top:g} degrees at "
-                         f"some orientation, less than one node spacing ({step:g} degrees).")
-    grid = step * np.arange(n)
-    params = {"theta_h_step_deg": step}
-    resampled = False
-    for name, (nodes, values, _) in per.items():
-        on_grid = all(np.any(np.abs(nodes - g) <= 10.0 ** -NODE_DECIMALS) for g in grid)
-        if on_grid and nodes.size == n:
-            curve = values
+        samples = _as_samples(data)
+        ang = sample_angles(samples.wi, samples.wo)
+        label = nearest_orientation(ang["psi"])
+        near = np.abs(((ang["psi"] - label + 90.0) % 180.0) - 90.0) <= ORIENTATION_TOL_DEG
+        use = ang["specular_plane"] & near
+        where = _names(samples)
+        if not use.any():
+            raise KesclError(f"{where}: no sample lies in the specular plane (light and camera 90 degrees "
+                             f"apart in one plane through the normal), which seed mode needs; capture with "
+                             f"--plan specular, or fit with --mode free.")
+        self.names = tuple(model_cls.seed_curves) if model_cls is not None else CURVE_LABELS
+        self.step_name = model_cls.curve_step_param if model_cls is not None else "theta_h_step_deg"
+        schema = {p.name: p for p in model_cls.schema} if model_cls is not None else {}
+        curve = schema.get(self.names[0])
+        self.lo, self.hi = (curve.lo, curve.hi) if curve else (CURVE_FLOOR, math.inf)
+        step_p = schema.get(self.step_name)
+        step_range = (step_p.lo, step_p.hi) if step_p else (0.1, 15.0)
+        self.normalised = bool(model_cls is not None and model_cls.curves_normalised)
+        if model_cls is not None and model_cls.seed_neutral:
+            s = evaluate(_unit_curve_model(model_cls), samples.wi[use], samples.wo[use]).mean(axis=1)
         else:
-            # Linear in 1/rho, as the model interpolates between nodes; the first value
-            # holds below the first measured theta_h (the curve is flat at 0 by symmetry).
-            curve = 1.0 / np.interp(grid, nodes, 1.0 / values)
-            resampled = True
-        params[name] = _smooth_log(curve, smooth)
-    if model_name != "kes":  # a normalised distribution: only the shape matters
-        peak = max(float(samples.value[use].mean(axis=1).max()), CURVE_FLOOR)
-        scale = peak / max(float(params[n_].max()) for n_ in CURVE_NAMES)
-        for name in CURVE_NAMES:
-            params[name] = np.maximum(params[name] * scale, CURVE_FLOOR)
-    params = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in params.items()}
-    report = {
-        "source": "channel-mean specular-plane samples, both sides of the mirror direction averaged",
-        "specular_plane_samples": {str(p): per[c][2] for p, c in zip(ORIENTATIONS_DEG, CURVE_NAMES)},
-        "theta_h_step_deg": step,
-        "theta_h_max_deg": float(grid[-1]),
-        "nodes": n,
-        "resampled": resampled,
-        "smoothing_passes": int(smooth),
-    }
-    return params, report
+            s = np.ones(int(use.sum()))
+        s = np.maximum(s, 1e-300)
+        v = samples.value[use].mean(axis=1)
+        theta = np.round(ang["theta_h"][use], NODE_DECIMALS)
+        lab = label[use]
+
+        missing = [psi for psi in ORIENTATIONS_DEG if not np.any(lab == psi)]
+        if missing:
+            which = " and ".join(f"{p} degrees" for p in missing)
+            raise KesclError(f"{where}: no specular-plane sample lies at the orientation {which} (half "
+                             f"vector at that azimuth from the weft, mod 180); seed mode needs all four of "
+                             f"0, 45, 90 and 135 degrees.")
+        # Per node: A = mean(v / s), B = mean(1 / s), so the curve value at diffuse d is A - B d / pi.
+        self.per = {}
+        for psi, name in zip(ORIENTATIONS_DEG, self.names):
+            at = lab == psi
+            nodes = np.unique(theta[at])
+            if nodes.size < 2:
+                raise KesclError(f"{where}: the specular-plane samples at the {psi} degree orientation lie "
+                                 f"at one theta_h only ({nodes[0]:g} degrees); the curves need at least two.")
+            # theta_h = 0 is one pose family for every orientation (h = normal, psi undefined):
+            # its node pools them all, so the curves agree there and the model is isotropic at 0.
+            groups = [(theta == 0.0) if t == 0.0 else at & (theta == t) for t in nodes]
+            a = np.array([np.mean(v[g] / s[g]) for g in groups])
+            b = np.array([np.mean(1.0 / s[g]) for g in groups])
+            self.per[name] = (nodes, a, b, int(at.sum()))
+        self.dark = int(np.sum(v <= 0.0))
+        self.peak = max(float(v.max()), self.lo)
+
+        all_nodes = np.unique(np.concatenate([x[0] for x in self.per.values()]))
+        gaps = np.diff(all_nodes)
+        gaps = gaps[gaps > 10.0 ** -NODE_DECIMALS]
+        step = round(float(np.median(gaps)), NODE_DECIMALS)
+        if not step_range[0] <= step <= step_range[1]:
+            raise KesclError(f"{where}: the specular-plane samples lie {step:g} degrees apart in theta_h; the "
+                             f"curves need a spacing between {step_range[0]:g} and {step_range[1]:g} degrees.")
+        top = min(x[0][-1] for x in self.per.values())
+        n = int(math.floor(top / step + 1e-6)) + 1
+        if n < 2:
+            raise KesclError(f"{where}: the specular-plane samples reach only theta_h = {top:g} degrees at "
+                             f"some orientation, less than one node spacing ({step:g} degrees).")
+        self.step, self.grid, self.smooth = step, step * np.arange(n), int(smooth)
+        self.on_grid = {name: bool(nodes.size == n and all(np.any(np.abs(nodes - g) <= 10.0 ** -NODE_DECIMALS)
+                                                          for g in self.grid))
+                        for name, (nodes, *_rest) in self.per.items()}
+
+    def node_values(self, diffuse: float = 0.0) -> dict:
+        """Per curve: the measured nodes' values with the channel-mean diffuse ``diffuse`` taken out."""
+        out = {}
+        for name, (nodes, a, b, _) in self.per.items():
+            rho = np.maximum(a - b * (diffuse / math.pi), SUBTRACT_KEEP * a)
+            out[name] = (nodes, np.maximum(rho, self.lo))
+        return out
+
+    def curves(self, diffuse: float = 0.0) -> dict:
+        """The curves (float64 arrays) and the theta_h step as model params, for a channel-mean diffuse."""
+        params = {self.step_name: self.step}
+        for name, (nodes, values) in self.node_values(diffuse).items():
+            if self.on_grid[name]:
+                curve = values
+            else:
+                # Linear in 1/rho, as the model interpolates between nodes; the first value
+                # holds below the first measured theta_h (the curve is flat at 0 by symmetry).
+                curve = 1.0 / np.interp(self.grid, nodes, 1.0 / values)
+            params[name] = _smooth_log(curve, self.smooth)
+        if self.normalised:  # a normalised distribution: only the shape matters
+            scale = self.peak / max(float(params[n].max()) for n in self.names)
+            for name in self.names:
+                params[name] = params[name] * scale
+        for name in self.names:  # rounding (1/(1/x), the scale) must not step outside the bounds
+            params[name] = np.clip(params[name], self.lo, self.hi)
+        return params
+
+    def derive(self, diffuse_param: str):
+        """A ParameterSpace ``derive``: the curves at the decoded point's channel-mean diffuse."""
+        return lambda params: self.curves(float(np.mean(params[diffuse_param])))
+
+    def report(self, diffuse: float = 0.0) -> dict:
+        floored = {}
+        for name, (nodes, values) in self.node_values(diffuse).items():
+            low = nodes[values <= self.lo]
+            if low.size:
+                floored[name] = [float(t) for t in low]
+        return {
+            "source": "channel-mean specular-plane samples less the fitted diffuse, both sides of the "
+                      "mirror direction averaged",
+            "specular_plane_samples": {str(p): self.per[c][3] for p, c in zip(ORIENTATIONS_DEG, self.names)},
+            "theta_h_step_deg": self.step,
+            "theta_h_max_deg": float(self.grid[-1]),
+            "nodes": int(self.grid.size),
+            "resampled": not all(self.on_grid.values()),
+            "smoothing_passes": self.smooth,
+            "diffuse_removed": float(diffuse),
+            "dark_readings": self.dark,
+            "floored_nodes": floored,
+        }
 
 
-def specular_curves(capture, smooth: int = 0, model: str = "kes") -> dict:
+def seed_curves(data, model=None, smooth: int = 0, diffuse: float = 0.0) -> tuple[dict, dict]:
+    """The four curves and the theta_h step as model params (lists), and a report of how they were made.
+
+    ``model``: a model class or registry name with ``seed_curves``, or None (the measured curves).
+    """
+    if isinstance(model, str):
+        from kescl.models import get_model_class
+        model = get_model_class(model)
+    seed = SpecularSeed(data, model, smooth)
+    params = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in seed.curves(diffuse).items()}
+    return params, seed.report(diffuse)
+
+
+def specular_curves(capture, smooth: int = 0, model=None) -> dict:
     """The four curves rho_0 ... rho_135 and theta_h_step_deg from a specular capture, as model params."""
     return seed_curves(capture, model, smooth)[0]

@@ -110,6 +110,19 @@ class Model:
         """
         return True
 
+    # Capabilities the fitter reads (kescl.fit names no model; formats/losses.md):
+    diffuse_param: ClassVar[str | None] = "diffuse"   # the Lambertian albedo rho_d, RGB
+    fresnel_params: ClassVar[tuple[str, ...]] = ()    # only a spread of theta_d identifies them
+    leaf_params: ClassVar[tuple[str, ...]] = ()       # vanish at the four measured orientations
+    # (param, other, total): param <= total - other per channel, kept by reparametrising the box
+    energy_budget: ClassVar[tuple[str, str, float] | None] = None
+    # Seed mode (kescl.fit.seed) builds these curves from specular-plane samples, one per
+    # orientation 0, 45, 90, 135 degrees, on theta_h nodes spaced by `curve_step_param`:
+    seed_curves: ClassVar[tuple[str, ...]] = ()
+    curve_step_param: ClassVar[str | None] = None
+    curves_normalised: ClassVar[bool] = False         # a normalised distribution: only their shape matters
+    seed_neutral: ClassVar[dict] = {}                 # values giving the form's specular-plane factor
+
     # Symmetries every woven-fabric model here has; table writers rely on them to
     # skip work, and a model that lacks one must override it.
     reciprocal: ClassVar[bool] = True            # f(wi, wo) = f(wo, wi)

@@ -30,6 +30,7 @@ class GGXAniso(Model):
         Param("diffuse", 3, 0.0, 1.0, [0.05, 0.05, 0.05], "Lambertian albedo rho_d, RGB"),
         Param("specular", 3, 0.0, 10.0, [1.0, 1.0, 1.0], "specular scale rho_s, RGB"),
     )
+    fresnel_params = ("eta",)
 
     def pack(self) -> np.ndarray:
         p = self.params

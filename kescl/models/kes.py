@@ -193,6 +193,11 @@ def _normalisation(key: tuple) -> float:
 
 class _KesBase(Model):
     kernel_headers = ("kes_dist.h",)
+    # Fitter capabilities (see Model): the curves come from the specular plane (seed mode).
+    seed_curves = CURVE_NAMES
+    curve_step_param = "theta_h_step_deg"
+    seed_neutral = {"diffuse": [0.0] * 3, "specular": [1.0] * 3, "correction_a": 0.0}
+    leaf_params = ("correction_a", "correction_b", "correction_c")
 
     def _check_joint(self, params):
         lengths = {n: len(params[n]) for n in CURVE_NAMES}
@@ -270,6 +275,9 @@ class KesMicrofacet(_KesBase):
     kernel_file = "kes_microfacet.cl"
     summary = "the KES distribution as a normalised microfacet NDF (V-cavity masking, Fresnel)"
     schema = _kes_schema((Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index (Fresnel)"),))
+    fresnel_params = ("eta",)
+    energy_budget = ("specular", "diffuse", 1.0)
+    curves_normalised = True
 
     def _check_joint(self, params):
         super()._check_joint(params)

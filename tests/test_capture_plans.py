@@ -71,3 +71,29 @@ def test_order_is_a_permutation_and_cuts_travel():
     assert cost < 0.4 * P.travel_time(given[:-1], given[1:], SPEEDS, 0.25).sum()
     # Close to the floor: every pose costs at least one settle plus the smallest camera step.
     assert cost < 1.15 * len(axes) * (0.25 + 6.0 / VirtualOGM.SPEEDS["CZ"])
+
+
+def test_specular_plus_is_the_specular_plan_and_84_poses_off_the_plane():
+    from kescl.fit.seed import sample_angles
+    from kescl.geometry import angles_to_dirs
+
+    plus, spec = load_plan("specular-plus"), load_plan("specular")
+    assert plus.n == 200 and plus.name == "specular-plus"
+    np.testing.assert_array_equal(plus.poses[:116], spec.poses)
+    extra = plus.poses[116:]
+    ang = sample_angles(*angles_to_dirs(*np.radians(extra).T))
+    at_orientation = np.abs(((ang["psi"] + 22.5) % 45.0) - 22.5) <= 3.0
+    assert not np.any(ang["specular_plane"] & at_orientation)   # seed mode reads none as a curve sample
+    assert np.ptp(ang["theta_d"]) > 30.0                        # theta_d spread: eta and masking show
+
+
+def test_specular_plus_file_is_what_its_derivation_gives():
+    """examples/specular_plus.py regenerates the shipped plan exactly (greedy D-optimal, deterministic)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "examples" / "specular_plus.py"
+    run = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "matches" in run.stdout and "masking mix" in run.stdout

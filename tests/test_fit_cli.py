@@ -146,3 +146,18 @@ def test_kes_from_116_samples_beats_the_analytic_models_on_a_device_full_capture
         assert run.returncode == 0, run.stderr
         scores[model] = json.loads(run.stdout)["log_rmse"]
     assert scores["kes-microfacet"] < min(scores["ggx-aniso"], scores["ward-aniso"]), scores
+
+
+def test_specular_plus_capture_fits_curves_from_the_plane_and_the_rest_from_all(tmp_path):
+    """A specular-plus capture of the dyed fabric through the virtual OGM on a pty, then `kescl fit`."""
+    cap = tmp_path / "plus.capture"
+    run = kescl("capture", "--port", "sim", "--plan", "specular-plus", "--sim-fabric", "dyed", "-o", cap)
+    assert run.returncode == 0, run.stderr
+    out = tmp_path / "kesmf.json"
+    run = kescl("fit", cap, "--model", "kes-microfacet", "--optimizer", "LN_BOBYQA", "--starts", "1", "-o", out)
+    assert run.returncode == 0, run.stderr
+    fit = json.loads(out.read_text())["provenance"]["fit"]
+    assert fit["samples"] == 200 and fit["captures"][0]["plan"] == "specular-plus"
+    assert fit["seed_curves"]["specular_plane_samples"] == {"0": 29, "45": 29, "90": 29, "135": 29}
+    assert fit["held"] == {}                                   # eta and the correction come from all 200
+    assert "eta" in fit["free"] and "correction_a" in fit["free"]

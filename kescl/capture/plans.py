@@ -14,6 +14,11 @@ like a capture file's rows. Built-in plans follow the seed paper (section 4):
   fabric in 5 degree steps over 0..175 degrees. Poses that coincide in the
   fabric frame (the camera at the zenith, the light at the zenith) are
   measured once. ``reduced`` takes 15 degree stage steps and a 6 degree arc.
+* ``specular-plus``: ``specular`` plus 84 poses (200 in all) chosen by
+  D-optimal design to identify what the specular plane cannot: eta, the
+  masking form, the diffuse colour and the four-leaf correction. The poses
+  ship as examples/plans/specular-plus.plan, derived by
+  examples/specular_plus.py (formats/capture.md, "Built-in plans").
 
 A plan file lists poses one per line (see formats/capture.md, "Plan files").
 """
@@ -94,10 +99,16 @@ def read_plan_file(path) -> np.ndarray:
     """Poses from a plan file; KesclError naming the line for anything that is not a valid pose."""
     path = Path(path)
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise KesclError(f"plan file {path} does not exist; use --plan specular, --plan full "
-                         f"or a file of poses.") from None
+        raise KesclError(f"plan file {path} does not exist; use --plan specular, --plan specular-plus, "
+                         f"--plan full or a file of poses.") from None
+    return parse_plan(text, path)
+
+
+def parse_plan(text: str, path) -> np.ndarray:
+    """Poses from a plan file's text (``path`` names it in messages)."""
+    lines = text.splitlines()
     poses, where = [], []
     for number, raw in enumerate(lines, start=1):
         text = raw.split("#", 1)[0].replace(",", " ").strip()
@@ -129,12 +140,25 @@ def read_plan_file(path) -> np.ndarray:
     return canon
 
 
+SPECULAR_PLUS_FILE = "specular-plus.plan"
+
+
+def specular_plus_plan() -> np.ndarray:
+    """The seed's Step 1 and the 84 D-optimal poses of examples/plans/specular-plus.plan (canonical)."""
+    from kescl.fileio import resource_dir
+
+    text = resource_dir("kescl.examples.plans", "examples/plans").joinpath(SPECULAR_PLUS_FILE).read_text()
+    return parse_plan(text, f"examples/plans/{SPECULAR_PLUS_FILE}")
+
+
 def load_plan(spec: str, reduced: bool = False) -> Plan:
-    """``specular``, ``full`` (optionally reduced) or a plan file path."""
+    """``specular``, ``specular-plus``, ``full`` (optionally reduced) or a plan file path."""
     if reduced and spec != "full":
         raise KesclError("--reduced applies to --plan full only.")
     if spec == "specular":
         return Plan("specular", canonical_poses(specular_plan()))
+    if spec == "specular-plus":
+        return Plan("specular-plus", specular_plus_plan())
     if spec == "full":
         return Plan("full-reduced" if reduced else "full", canonical_poses(full_plan(reduced)))
     return Plan(Path(spec).name, read_plan_file(spec))

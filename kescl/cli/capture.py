@@ -48,8 +48,9 @@ def _sim(kw: dict, prefix: str):
 @main.command("capture")
 @click.option("--port", help="Serial port of the OGM (a device path, a pty, or a pyserial URL such as "
                              "socket://HOST:PORT), or `sim` to start the built-in virtual OGM.")
-@click.option("--plan", help="`specular` (the seed's Step 1, 116 samples), `full` (Step 2) or a plan "
-                             "file (one 'theta_i phi_i theta_o phi_o' line per pose, degrees).")
+@click.option("--plan", help="`specular` (the seed's Step 1, 116 samples), `specular-plus` (those and 84 "
+                             "poses chosen to pin eta, masking, diffuse colour and the four-leaf "
+                             "correction), `full` (Step 2) or a plan file (one 'theta_i phi_i theta_o phi_o' line per pose, degrees).")
 @click.option("--reduced", is_flag=True, help="With --plan full: 15 degree stage and 6 degree camera "
                                               "steps (5,392 samples instead of 33,424).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Capture file to write (NAME.capture).")

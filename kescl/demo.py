@@ -67,8 +67,9 @@ def run_demo(out_dir: str | Path, seed: int = 0) -> list[Path]:
 
     for name, cap in ((spec_path.name, spec), (full_path.name, full)):
         score = score_model(model, cap)
-        click.echo(f"      error on {name} (a training capture): log-RMSE {score['log_rmse']:.4f}, "
-                   f"RMSE {score['rmse']:.4g} 1/sr")
+        click.echo(f"      error on {name} (a training capture): median {100 * score['median_rel_err']:.1f} %, "
+                   f"90th percentile {100 * score['p90_rel_err']:.1f} %, RMS {score['rms_decades']:.3f} decades "
+                   f"(values above {score['floor']:.2g} 1/sr)")
 
     # The paper form's 1/(cos i cos o) gains energy at grazing (albedo >> 1): what
     # goes to a renderer (tables, USD, previews) is its renderable variant, the

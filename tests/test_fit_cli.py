@@ -60,12 +60,16 @@ def test_seed_fit_then_score_from_the_cli(captures, tmp_path):
     run = kescl("score", out, full, "--json")
     assert run.returncode == 0, run.stderr
     score = json.loads(run.stdout)
-    for key in ("rmse", "log_rmse", "rel_err"):
+    for key in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err", "rms_decades", "floor"):
         assert np.isfinite(score[key]) and score[key] > 0
+    assert score["median_rel_err"] <= score["p90_rel_err"]
+    floored = json.loads(kescl("score", out, full, "--json", "--floor", "1").stdout)
+    assert floored["floor"] == 1.0 and floored["pairs_above_floor"] < score["pairs_above_floor"]
     assert set(score["per_orientation"]) == {"0", "45", "90", "135"}
     assert score["samples"] == len(FULL_REDUCED_POSES)
     table = kescl("score", out, full)
     assert table.returncode == 0 and "psi 135 deg" in table.stdout and "log_rmse" in table.stdout
+    assert "p90 rel" in table.stdout and "rms decades" in table.stdout
 
 
 def test_score_json_matches_the_library(captures, tmp_path):
@@ -142,3 +146,18 @@ def test_kes_from_116_samples_beats_the_analytic_models_on_a_device_full_capture
         assert run.returncode == 0, run.stderr
         scores[model] = json.loads(run.stdout)["log_rmse"]
     assert scores["kes-microfacet"] < min(scores["ggx-aniso"], scores["ward-aniso"]), scores
+
+
+def test_specular_plus_capture_fits_curves_from_the_plane_and_the_rest_from_all(tmp_path):
+    """A specular-plus capture of the dyed fabric through the virtual OGM on a pty, then `kescl fit`."""
+    cap = tmp_path / "plus.capture"
+    run = kescl("capture", "--port", "sim", "--plan", "specular-plus", "--sim-fabric", "dyed", "-o", cap)
+    assert run.returncode == 0, run.stderr
+    out = tmp_path / "kesmf.json"
+    run = kescl("fit", cap, "--model", "kes-microfacet", "--optimizer", "LN_BOBYQA", "--starts", "1", "-o", out)
+    assert run.returncode == 0, run.stderr
+    fit = json.loads(out.read_text())["provenance"]["fit"]
+    assert fit["samples"] == 200 and fit["captures"][0]["plan"] == "specular-plus"
+    assert fit["seed_curves"]["specular_plane_samples"] == {"0": 29, "45": 29, "90": 29, "135": 29}
+    assert fit["held"] == {}                                   # eta and the correction come from all 200
+    assert "eta" in fit["free"] and "correction_a" in fit["free"]

@@ -25,9 +25,19 @@ class KesclGroup(click.Group):
         except PermissionError as exc:
             click.echo(f"kescl: error: {exc.filename or exc}: permission denied.", err=True)
             sys.exit(1)
+        except OSError as exc:            # anything a reader did not turn into a sentence itself
+            where = f"{exc.filename}: " if exc.filename else ""
+            click.echo(f"kescl: error: {where}{(exc.strerror or str(exc)).lower()}.", err=True)
+            sys.exit(1)
         except KeyboardInterrupt:
             click.echo("kescl: interrupted; files being written were left untouched.", err=True)
             sys.exit(130)
+
+
+def force_option(command):
+    """--force, shared by every command that writes files (the overwrite policy, kescl.fileio)."""
+    return click.option("--force", is_flag=True,
+                        help="Replace existing output files (an input is never replaced).")(command)
 
 
 @click.group(cls=KesclGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -29,33 +29,63 @@ def get_model_class(name: str, where: str = "model") -> type[Model]:
                          f"{', '.join(sorted(MODELS))}.") from None
 
 
+# A model file is a few kilobytes (a KES fit with its provenance: tens); anything far
+# larger is not one, and is refused before it is parsed.
+MAX_MODEL_BYTES = 16 * 2**20
+
+
+def _param_schema(p: Param) -> dict:
+    """A parameter's JSON type (its bounds are checked by the model, which names them)."""
+    from kescl.schema import NUMBER, numbers
+
+    if p.size == 1:
+        return NUMBER
+    if p.size == 3:
+        return {"anyOf": [NUMBER, numbers(3)]}
+    return {**numbers(), "minItems": 2}
+
+
+def model_schema() -> dict:
+    """The JSON Schema of a model file (formats/model.md), built from the registry's parameter tables."""
+    per_model = [{"if": {"properties": {"model": {"const": name}}},
+                  "then": {"properties": {"params": {"properties": {p.name: _param_schema(p)
+                                                                    for p in cls.schema}}}}}
+                 for name, cls in MODELS.items()]
+    return {"type": "object", "required": ["model"],
+            "properties": {"format": {"type": "string"}, "version": {"type": "integer"},
+                           "model": {"type": "string"}, "params": {"type": "object"},
+                           "provenance": {"type": "object"}},
+            "allOf": per_model}
+
+
 def model_from_dict(doc: dict, source: str = "model") -> Model:
+    from kescl.schema import validate
+
     if not isinstance(doc, dict):
         raise KesclError(f"{source}: a model file holds one JSON object.")
+    validate(doc, model_schema(), source, "the model file")
     if doc.get("format", MODEL_FORMAT) != MODEL_FORMAT:
         raise KesclError(f"{source}: 'format' is {doc.get('format')!r}, not '{MODEL_FORMAT}'.")
     version = doc.get("version", MODEL_VERSION)
     if version != MODEL_VERSION:
         raise KesclError(f"{source}: model file version {version!r} is not supported "
                          f"(this kescl reads version {MODEL_VERSION}).")
-    if "model" not in doc:
-        raise KesclError(f"{source}: the field 'model' (the model name) is missing.")
     cls = get_model_class(doc["model"], source)
-    params = doc.get("params", {})
-    if not isinstance(params, dict):
-        raise KesclError(f"{source}: 'params' must be a JSON object.")
-    return cls(params, source=source)
+    return cls(doc.get("params", {}), source=source)
 
 
 def load_model(path: str | os.PathLike) -> Model:
-    """Read and validate a model file; errors name the file and the field."""
+    """Read and validate a model file (at most MAX_MODEL_BYTES); errors name the file and the field."""
+    from kescl.fileio import read_bounded
+    from kescl.schema import parse_json
+
     path = Path(path)
+    data = read_bounded(path, MAX_MODEL_BYTES, "a model file")
     try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise KesclError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg}).") from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise KesclError(f"{path}: not a text (JSON) model file.") from None
+    doc = parse_json(text, str(path))
     model = model_from_dict(doc, source=str(path))
     model.provenance = doc.get("provenance", {})
     return model

@@ -21,6 +21,7 @@ import numpy as np
 from kescl.errors import KesclError
 from kescl.fileio import atomic_write, sha256_file
 from kescl.geometry import angles_to_dirs
+from kescl.schema import NUMBER, STRING, numbers, validate
 
 FORMAT_NAME = "kescl-capture"
 FORMAT_VERSION = 1
@@ -42,6 +43,39 @@ UNITS = {
     "spread_r, spread_g, spread_b": "camera ROI standard deviation, DN",
     "exposure_ms": "milliseconds",
     "white_r, white_g, white_b": "white-reference signal rate, DN/ms",
+}
+
+# A full-plan capture (33,424 samples) is about 12 MB; a file far larger is not a capture.
+MAX_CAPTURE_BYTES = 128 * 2**20
+
+# The header keys readers use, with their types (formats/capture.md, "Header keys"); others are ignored.
+_OBJECT_OR_NULL = {"type": ["object", "null"]}
+HEADER_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "format": {"const": FORMAT_NAME}, "version": {"const": FORMAT_VERSION, "type": "integer"},
+        "n_samples": {"type": "integer", "minimum": 1},
+        "columns": {"type": "array", "items": STRING},
+        "samples_sha256": STRING,
+        "channels": {"enum": [1, 3], "type": "integer"},
+        "device": {"type": "object", "properties": {k: STRING for k in ("maker", "model", "serial",
+                                                                          "firmware")}},
+        "port": {"type": ["string", "null"]},
+        "sim": _OBJECT_OR_NULL,
+        "plan": {"type": "object", "properties": {"name": STRING, "sha256": STRING,
+                                                  "n_poses": {"type": "integer", "minimum": 1}}},
+        "white_reference": {"type": "object", "properties": {
+            "plate": STRING, "reflectance": NUMBER,
+            "readings": {"type": "array", "items": {"type": "object", "properties": {
+                "theta_i": NUMBER, "rate": numbers(3), "raw": numbers(3), "spread": numbers(3),
+                "exposure_ms": NUMBER, "time": NUMBER}}}}},
+        "roi_pixels": {"type": ["integer", "null"], "minimum": 1},
+        "started": STRING, "finished": STRING, "created": STRING,
+        "duration_s": NUMBER, "sessions": {"type": "integer", "minimum": 1},
+        "driver": _OBJECT_OR_NULL, "link": _OBJECT_OR_NULL,
+        "source": {"type": "object", "properties": {"kind": STRING, "file": STRING, "sha256": STRING}},
+        "ignored_columns": {"type": "array", "items": STRING},
+    },
 }
 
 THETA_RANGE = (0.0, 90.0)
@@ -153,9 +187,11 @@ def write_capture(path, capture: Capture) -> None:
 
 def read_capture(path) -> Capture:
     """Read and validate a capture file; KesclError naming the file and line on any problem."""
+    from kescl.fileio import read_bounded
+
     path = Path(path)
     try:
-        text = path.read_text(encoding="ascii")
+        text = read_bounded(path, MAX_CAPTURE_BYTES, "a capture file").decode("ascii")
     except UnicodeDecodeError:
         raise KesclError(f"{path} is not a kescl capture file (it is not ASCII text).") from None
     lines = text.split("\n")
@@ -173,9 +209,12 @@ def read_capture(path) -> Capture:
         header = json.loads("\n".join(line[1:] for line in lines[1:k]))
     except json.JSONDecodeError as exc:
         raise KesclError(f"{path} line {exc.lineno + 1}: the header is not valid JSON ({exc.msg}).") from None
+    except RecursionError:
+        raise KesclError(f"{path}: the header nests too deeply to be a capture header.") from None
     if not isinstance(header, dict) or not isinstance(header.get("columns"), list) \
             or not isinstance(header.get("n_samples"), int):
         raise KesclError(f"{path}: the header lacks 'columns' or 'n_samples'; the file is damaged.")
+    validate(header, HEADER_SCHEMA, f"{path} header", end="; the file is damaged")
     columns = tuple(header["columns"])
     if columns not in (COLUMNS_CALIBRATED, COLUMNS_MEASURED):
         raise KesclError(f"{path}: header columns {list(columns)} are not a capture layout "
@@ -206,10 +245,13 @@ def read_capture(path) -> Capture:
 
 def _parse_rows(where: str, rows: list[str], ncols: int, first_line: int) -> np.ndarray:
     """Whitespace-separated numbers to an (N, ncols) array; the slow path finds the bad line."""
+    from kescl.text import parse_number
+
     try:
-        table = np.array([r.split() for r in rows], dtype=np.float64)
-        if table.shape == (len(rows), ncols):
-            return table
+        if not any("_" in r for r in rows):              # float() would read 1_000 as 1000
+            table = np.array([r.split() for r in rows], dtype=np.float64)
+            if table.shape == (len(rows), ncols):
+                return table
     except ValueError:
         pass
     for i, r in enumerate(rows):
@@ -219,7 +261,7 @@ def _parse_rows(where: str, rows: list[str], ncols: int, first_line: int) -> np.
                              f"line has {ncols}.")
         for c in cells:
             try:
-                float(c)
+                parse_number(c)
             except ValueError:
                 raise KesclError(f"{where} line {first_line + i}: '{c}' is not a number.") from None
     return np.zeros((0, ncols))  # unreachable: the fast path failed for a reason found above
@@ -247,15 +289,17 @@ CSV_RGB = ("r", "g", "b")
 
 def import_csv(csv_path, out_path) -> Capture:
     """Convert a plain CSV of calibrated BRDF samples into a capture file; refuse bad rows by line."""
+    from kescl.text import csv_rows, parse_number, read_text
+
     csv_path = Path(csv_path)
     where = str(csv_path)
-    with open(csv_path, newline="", encoding="utf-8-sig") as fh:
-        numbered = [(i, row) for i, row in enumerate(csv.reader(fh), start=1)
-                    if row and not row[0].lstrip().startswith("#") and any(c.strip() for c in row)]
-    if not numbered:
+    records = ((i, row) for i, row in csv_rows(read_text(csv_path, "a CSV of samples"), where)
+               if row and not row[0].lstrip().startswith("#") and any(c.strip() for c in row))
+    try:
+        header_line, names = next(records)
+    except StopIteration:
         raise KesclError(f"{where} is empty; a CSV needs a header line with theta_i, phi_i, theta_o, "
-                         f"phi_o and value or r, g, b.")
-    header_line, names = numbered[0]
+                         f"phi_o and value or r, g, b.") from None
     names = [c.strip().lower() for c in names]
     has_rgb = all(c in names for c in CSV_RGB)
     has_value = "value" in names
@@ -270,20 +314,21 @@ def import_csv(csv_path, out_path) -> Capture:
         raise KesclError(f"{where} line {header_line}: missing column(s) {', '.join(missing)}.")
     wanted = GEOMETRY + values
     index = [names.index(c) for c in wanted]
-    rows = numbered[1:]
-    if not rows:
-        raise KesclError(f"{where} has a header but no samples.")
-    table = np.empty((len(rows), len(wanted)))
-    for r, (line, cells) in enumerate(rows):
+    numbers, lines = [], []                     # parsed row by row: the cells are never all held
+    for line, cells in records:
         if len(cells) != len(names):
             raise KesclError(f"{where} line {line}: {len(cells)} cells where the header has {len(names)}.")
         for j, c in enumerate(index):
             cell = cells[c].strip()
             try:
-                table[r, j] = float(cell)
+                numbers.append(parse_number(cell))
             except ValueError:
                 raise KesclError(f"{where} line {line}: {wanted[j]} '{cell}' is not a number.") from None
-    _check_table(where, wanted, table, lambda k: f"line {rows[k][0]}")
+        lines.append(line)
+    if not lines:
+        raise KesclError(f"{where} has a header but no samples.")
+    table = np.array(numbers, dtype=np.float64).reshape(len(lines), len(wanted))
+    _check_table(where, wanted, table, lambda k: f"line {lines[k]}")
     value = table[:, 4:] if has_rgb else np.repeat(table[:, 4:5], 3, axis=1)
     meta = {
         "source": {"kind": "csv", "file": csv_path.name, "sha256": sha256_file(csv_path)},

@@ -92,12 +92,13 @@ def full_plan(reduced: bool = False) -> list[Pose]:
 
 def read_plan_file(path) -> np.ndarray:
     """Poses from a plan file; KesclError naming the line for anything that is not a valid pose."""
+    from kescl.text import parse_number, read_text
+
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
+    if not path.exists():
         raise KesclError(f"plan file {path} does not exist; use --plan specular, --plan full "
-                         f"or a file of poses.") from None
+                         f"or a file of poses.")
+    lines = read_text(path, "a plan file").splitlines()
     poses, where = [], []
     for number, raw in enumerate(lines, start=1):
         text = raw.split("#", 1)[0].replace(",", " ").strip()
@@ -108,7 +109,7 @@ def read_plan_file(path) -> np.ndarray:
             raise KesclError(f"{path} line {number}: expected 4 angles (theta_i phi_i theta_o phi_o), "
                              f"got {len(cells)}.")
         try:
-            pose = [float(c) for c in cells]
+            pose = [parse_number(c) for c in cells]
         except ValueError:
             raise KesclError(f"{path} line {number}: '{text}' holds something that is not a number.") from None
         if not np.all(np.isfinite(pose)):
@@ -126,6 +127,17 @@ def read_plan_file(path) -> np.ndarray:
         k = int(repeats[0])
         raise KesclError(f"{path} line {where[k]}: repeats the pose of line {where[first[inverse.ravel()[k]]]}; "
                          f"each pose is measured once.")
+    # The axes move in steps of 0.001 degrees (protocol.fmt_angle): poses that land on the same
+    # axis positions would be measured as one pose twice.
+    axes = np.column_stack(P.fabric_to_axes(*canon.T))
+    steps = np.array([[float(P.fmt_angle(a)) for a in row] for row in axes.tolist()]) + 0.0  # -0.000 is 0
+    _, first, inverse = np.unique(steps, axis=0, return_index=True, return_inverse=True)
+    repeats = np.flatnonzero(first[inverse.ravel()] != np.arange(len(canon)))
+    if repeats.size:
+        k = int(repeats[0])
+        raise KesclError(f"{path} line {where[k]}: the pose is closer to the pose of line "
+                         f"{where[first[inverse.ravel()[k]]]} than the axes' 0.001 degree resolution, so "
+                         f"the OGM would measure one pose twice; drop one of them or move it further.")
     return canon
 
 

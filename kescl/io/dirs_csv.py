@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import io
 import math
 import sys
 
@@ -19,11 +18,12 @@ ZENITH = {"theta_i", "theta_o"}
 
 def read_direction_csv(path: str):
     """(header, rows, angles (N, 4) in degrees); errors name the file and line."""
+    from kescl.text import csv_rows, parse_number, read_text
+
     name = "stdin" if path == "-" else path
-    text = sys.stdin.read() if path == "-" else open(path, newline="").read()
-    reader = csv.reader(io.StringIO(text))
+    reader = csv_rows(read_text(path, "a CSV of directions"), name)
     try:
-        header = [h.strip() for h in next(reader)]
+        header = [h.strip() for h in next(reader)[1]]
     except StopIteration:
         raise KesclError(f"{name}: the CSV is empty; it needs a header row with "
                          f"{', '.join(ANGLE_COLUMNS)}.") from None
@@ -33,7 +33,7 @@ def read_direction_csv(path: str):
                          f"(need {', '.join(ANGLE_COLUMNS)}, in degrees).")
     cols = [header.index(c) for c in ANGLE_COLUMNS]
     rows, angles = [], []
-    for lineno, row in enumerate(reader, start=2):
+    for lineno, row in reader:
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != len(header):
@@ -41,7 +41,7 @@ def read_direction_csv(path: str):
         vals = []
         for c, col in zip(cols, ANGLE_COLUMNS):
             try:
-                v = float(row[c])
+                v = parse_number(row[c])
             except ValueError:
                 raise KesclError(f"{name}: line {lineno}: {col} = {row[c]!r} is not a number.") from None
             if not math.isfinite(v):

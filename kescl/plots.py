@@ -48,6 +48,9 @@ DEVIATION_TOL_DEG = 1.5                   # |deviation - target| on the orientat
 MIN_GROUP_SAMPLES = 20
 ERROR_CLIP = 1.0                          # the error map's colour range, log10 units
 ERROR_FLOOR = 1e-4                        # 1/sr: smaller values count as this in log errors
+# Every file make_plots may write (the overwrite check runs before any figure is drawn).
+FIGURES = ("specular.png", "orientation.png", *(f"hemisphere-{name}.png" for name, _ in INCIDENCE_GROUPS),
+           "plane.png", "error-map.png")
 SOLID_FLOOR = 1e-3                        # 1/sr: the reflectance solid's radius is log10(rho / this)
 ORIENTATION_COLOURS = {0: "#1f77b4", 45: "#2ca02c", 90: "#d62728", 135: "#9467bd"}
 ORIENTATION_NAMES = {0: "0° (weft)", 45: "45° (bias)", 90: "90° (warp)", 135: "135° (bias)"}

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from kescl.errors import KesclError
+from kescl.fileio import pending_or_exists
 from kescl.models.base import Model
 
 KESCL_SHADER_ID = "kescl_fabric"
@@ -273,7 +274,7 @@ def check_tables(tables: dict | None, where) -> dict:
     for kind, path in tables.items():
         if kind not in TABLE_INPUTS:
             raise KesclError(f"unknown table kind '{kind}'; kescl references {', '.join(TABLE_INPUTS)}.")
-        if not Path(path).exists():
+        if not pending_or_exists(path):           # written in the same commit_together() counts
             raise KesclError(f"{path}: no such table file to reference from {where}.")
     return tables
 
@@ -410,20 +411,23 @@ def export_material(model: Model, out_path: str | os.PathLike, tables: dict | No
 
 def save_stage(stage, out_path: Path) -> None:
     """Export to a temporary name beside out_path, then rename (the file is never half-written)."""
-    import tempfile
+    from kescl.fileio import atomic_path
 
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out_path.stem}.", suffix=out_path.suffix or ".usda",
-                               dir=out_path.parent)
-    os.close(fd)
-    try:
-        if not stage.GetRootLayer().Export(tmp):
+    with atomic_path(out_path, suffix=out_path.suffix or ".usda") as tmp:
+        if not stage.GetRootLayer().Export(str(tmp)):
             raise KesclError(f"{out_path}: USD could not write the layer.")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out_path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+
+
+TABLE_NAMES = {"merl": "{stem}.binary", "exr": "{stem}.exr", "aniso": "{stem}.bsdf",
+               "exr-aniso": "{stem}-aniso.exr"}
+
+
+def table_paths(out_dir, stem: str, kinds) -> dict:
+    """{kind: out_dir/stem.<ext>} of the tables write_tables makes (known before writing them)."""
+    unknown = [k for k in kinds if k not in TABLE_NAMES]
+    if unknown:
+        raise KesclError(f"unknown table kind(s) {', '.join(unknown)}; choose from {', '.join(TABLE_NAMES)}.")
+    return {k: Path(out_dir) / TABLE_NAMES[k].format(stem=stem) for k in kinds}
 
 
 def write_tables(model: Model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "exr"), *,
@@ -438,13 +442,7 @@ def write_tables(model: Model, out_dir: str | os.PathLike, stem: str, kinds=("me
     from kescl.io.convert import tabulate_model
     from kescl.tabulate import tabulate_iso
 
-    out_dir = Path(out_dir)
-    names = {"merl": f"{stem}.binary", "exr": f"{stem}.exr", "aniso": f"{stem}.bsdf",
-             "exr-aniso": f"{stem}-aniso.exr"}
-    unknown = [k for k in kinds if k not in names]
-    if unknown:
-        raise KesclError(f"unknown table kind(s) {', '.join(unknown)}; choose from {', '.join(names)}.")
-    paths = {k: out_dir / names[k] for k in kinds}
+    paths = table_paths(out_dir, stem, kinds)
     if "merl" in kinds or "exr" in kinds:
         from kescl.tabulate import DEFAULT_AZIMUTHS
 

@@ -71,11 +71,14 @@ class VirtualOGM:
     # metal-halide lamp's colour times the camera's channel response.
     RESPONSE = 3800.0 * np.array([1.00, 0.93, 0.78])
 
-    def __init__(self, options: SimOptions = SimOptions()):
+    def __init__(self, options: SimOptions = SimOptions(), session: int = 0):
         self.options = options
         self.fabric = VirtualFabric(options.fabric)
-        self._noise_rng = np.random.default_rng([options.seed, 1])
-        self._fault_rng = np.random.default_rng([options.seed, 2])
+        # A resumed capture (session > 0) meets a device with fresh noise and faults: replaying the
+        # first session's fault stream would fail every resume at the same move.
+        stream = [options.seed] if session == 0 else [options.seed, 1000 + session]
+        self._noise_rng = np.random.default_rng([*stream, 1])
+        self._fault_rng = np.random.default_rng([*stream, 2])
         lo = np.array([self.LIMITS[a][0] for a in P.AXES])
         hi = np.array([self.LIMITS[a][1] for a in P.AXES])
         start = np.round(np.random.default_rng([options.seed, 3]).uniform(lo, hi), 3)

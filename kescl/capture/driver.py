@@ -20,10 +20,11 @@ import numpy as np
 from kescl import __version__
 from kescl.capture import protocol as P
 from kescl.capture.file import Capture, utc_now, write_capture
-from kescl.capture.journal import Journal, journal_path
+from kescl.capture.journal import Journal, JournalWriteError, capture_lock, journal_path
 from kescl.capture.link import Link, LinkError
 from kescl.capture.plans import Plan, canonical_poses, load_plan, order_poses
 from kescl.errors import KesclError
+from kescl.fileio import check_outputs
 from kescl.progress import progress
 
 DEFAULT_TIMEOUT_S = 1.0
@@ -157,16 +158,17 @@ def fmt_duration(seconds: float) -> str:
 
 
 @contextlib.contextmanager
-def _connection(port: str, sim, timeout: float, retries: int):
+def _connection(port: str, sim, timeout: float, retries: int, session: int = 0):
     """A Link to ``port``; ``sim`` starts a virtual OGM on a pty in a thread of this process.
 
     A thread (not a child process) so that killing the capture kills its
-    device with it and a resumed run starts a fresh one.
+    device with it and a resumed run starts a fresh one; ``session`` (how many
+    runs came before) gives that fresh device its own noise and fault streams.
     """
     server = None
     if port == "sim":
         from kescl.capture.device import PtyServer, SimOptions, VirtualOGM
-        server = PtyServer(VirtualOGM(sim or SimOptions())).start()
+        server = PtyServer(VirtualOGM(sim or SimOptions(), session=session)).start()
         path = server.path
     else:
         path = port
@@ -200,7 +202,14 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
     """
     echo = echo or (lambda _msg: None)
     out = Path(out_path)
+    with capture_lock(out):             # a second capture or resume of this name is refused at once
+        return _run_locked(out, plan, port, resume=resume, reduced=reduced, sim=sim, timeout=timeout,
+                           retries=retries, force=force, echo=echo)
+
+
+def _run_locked(out: Path, plan, port, *, resume, reduced, sim, timeout, retries, force, echo) -> Capture:
     jpath = journal_path(out)
+    session = 0
     if resume:
         if not jpath.exists():
             raise KesclError(f"{out} has no journal to resume" +
@@ -209,6 +218,7 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
         journal = Journal.open(jpath)
         header = journal.header
         the_plan = _plan_from_header(header)
+        session = sum(r["kind"] == "session" for r in journal.records)
         port = port or header["port"]
         if port == "sim" and header.get("sim"):
             from kescl.capture.device import SimOptions
@@ -217,10 +227,10 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
         if jpath.exists():
             raise KesclError(f"an unfinished capture journal {jpath} exists; continue it with "
                              f"`kescl capture --resume {out}` or delete it to start over.")
-        if out.exists() and not force:
-            raise KesclError(f"{out} already exists; choose another name or pass --force to replace it.")
         if port is None or plan is None:
             raise KesclError("a new capture needs --port and --plan.")
+        plan_file = None if plan in ("specular", "full") else plan
+        check_outputs([out], [plan_file], force=force)
         the_plan = load_plan(plan, reduced)
         journal = None
     done = _done_indices(journal, the_plan) if journal else set()
@@ -228,7 +238,7 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
         return _finish(out, journal, the_plan, link_stats=None)
     already = f", {len(done)} already in the journal" if done else ""
     echo(f"plan {the_plan.name}: {the_plan.n} samples{already}")
-    with _connection(port, sim, timeout, retries) as link:
+    with _connection(port, sim, timeout, retries, session) as link:
         ogm = Ogm(link)
         axes = _plan_axes(the_plan, ogm)
         if journal is None:
@@ -252,6 +262,10 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
             journal.close()
             raise KesclError(f"{str(exc).rstrip('.')}; the journal {jpath} is intact, so "
                              f"`kescl capture --resume {out}` continues once the device answers.") from None
+        except JournalWriteError as exc:
+            journal.close()
+            raise KesclError(f"{str(exc).rstrip('.')}, so `kescl capture --resume {out}` continues "
+                             f"once the problem is fixed (e.g. space freed).") from None
         except BaseException:
             journal.close()
             raise
@@ -370,7 +384,12 @@ def _finish(out: Path, journal: Journal, plan: Plan, link_stats) -> Capture:
                   spread=np.array([r["spread"] for r in samples]),
                   exposure=np.array([r["exposure_ms"] for r in samples]),
                   white=np.array([r["white"] for r in samples]))
-    write_capture(out, cap)
+    try:
+        write_capture(out, cap)
+    except KesclError as exc:
+        journal.close()
+        raise KesclError(f"{str(exc).rstrip('.')}; the journal {journal.path} holds every sample, so "
+                         f"`kescl capture --resume {out}` writes the capture once that is fixed.") from None
     journal.remove()
     return cap
 

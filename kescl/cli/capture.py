@@ -9,7 +9,7 @@ import click
 
 from kescl.capture.device import MAX_SPEEDUP
 from kescl.capture.fabric import FABRICS
-from kescl.cli.base import main
+from kescl.cli.base import force_option, main
 
 
 def _sim_options(prefix: str, default_speedup: float):
@@ -60,7 +60,7 @@ def _sim(kw: dict, prefix: str):
               help="Seconds to wait for each reply (READ adds its exposure).")
 @click.option("--retries", type=click.IntRange(0, 100), default=5, show_default=True,
               help="Resends of a command whose reply timed out or came back garbled.")
-@click.option("--force", is_flag=True, help="Replace an existing capture file.")
+@force_option
 @_sim_options("sim-", default_speedup=MAX_SPEEDUP)
 def capture_cmd(port, plan, reduced, output, resume_name, timeout, retries, force, **sim_kw):
     """Drive an OGM gonioreflectometer through a measurement plan into a capture file.
@@ -152,7 +152,8 @@ def ogm_sim(tcp_port, host, **sim_kw):
 @click.argument("csv_file", type=click.Path(exists=True, dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Capture file to write (NAME.capture).")
-def import_csv_cmd(csv_file, output):
+@force_option
+def import_csv_cmd(csv_file, output, force):
     """Turn a plain CSV of calibrated BRDF samples into a capture file.
 
     Columns (header line required, any order, extra columns ignored):
@@ -162,7 +163,9 @@ def import_csv_cmd(csv_file, output):
     [0, 90] and phi in [-360, 360] are refused with their line number.
     """
     from kescl.capture.file import import_csv
+    from kescl.fileio import check_outputs
 
+    check_outputs([output], [csv_file], force=force)
     cap = import_csv(csv_file, output)
     click.echo(f"kescl import-csv: wrote {output}: {cap.n} samples", err=True)
 
@@ -170,13 +173,16 @@ def import_csv_cmd(csv_file, output):
 @main.command("export-csv")
 @click.argument("capture_file", type=click.Path(exists=True, dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="CSV file to write.")
-def export_csv_cmd(capture_file, output):
+@force_option
+def export_csv_cmd(capture_file, output, force):
     """Write a capture's geometry and calibrated BRDF (1/sr) as a plain CSV.
 
     Columns: theta_i, phi_i, theta_o, phi_o (degrees) and r, g, b (or value
     for an achromatic capture): the same layout import-csv reads.
     """
     from kescl.capture.file import export_csv
+    from kescl.fileio import check_outputs
 
+    check_outputs([output], [capture_file], force=force)
     cap = export_csv(capture_file, output)
     click.echo(f"kescl export-csv: wrote {output}: {cap.n} samples", err=True)

@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from kescl.cli.base import main
+from kescl.cli.base import force_option, main
 from kescl.errors import KesclError
 
 LOSS_CHOICES = ("log", "l2", "rel")
@@ -74,7 +74,8 @@ def _fit_kwargs(mode, optimizer, loss, rng_seed, starts, smooth, rgb, fix_items,
 @click.option("--init", "init_file", type=click.Path(dir_okay=False), default=None,
               help="Start from this model file's parameters (free mode: also the KES curves).")
 @fit_options
-def fit(captures, model_name, output, init_file, **options):
+@force_option
+def fit(captures, model_name, output, init_file, force, **options):
     """Fit a model to one or more captures and write it with its provenance.
 
     \b
@@ -84,9 +85,11 @@ def fit(captures, model_name, output, init_file, **options):
       kescl fit full.capture --model ggx-aniso -o ggx.json
     """
     from kescl.capture import read_capture
+    from kescl.fileio import check_outputs
     from kescl.fit import fit_model
     from kescl.models import load_model, save_model
 
+    check_outputs([output], [*captures, init_file], force=force)
     caps = [read_capture(p) for p in captures]
     init = load_model(init_file) if init_file else None
     model, prov = fit_model(caps, model_name, names=list(captures), init=init, **_fit_kwargs(**options))
@@ -136,7 +139,8 @@ def score(model_file, captures, as_json):
 @click.option("--workers", type=click.IntRange(1, 256), default=None,
               help="LocalCluster worker processes (default: Dask's choice for this machine).")
 @fit_options
-def fit_batch_cmd(captures, models, out_dir, scheduler, workers, **options):
+@force_option
+def fit_batch_cmd(captures, models, out_dir, scheduler, workers, force, **options):
     """Fit every (capture x model) pair as one Dask job; reruns skip unchanged fits.
 
     A CAPTURE may join several files with '+' (spec.capture+full.capture)
@@ -151,7 +155,7 @@ def fit_batch_cmd(captures, models, out_dir, scheduler, workers, **options):
         raise KesclError("--models names no model.")
     echo = lambda msg: click.echo(f"kescl fit-batch: {msg}", err=True)  # noqa: E731
     rows = fit_batch(list(captures), names, out_dir, _fit_kwargs(**options), scheduler=scheduler,
-                     workers=workers, echo=echo)
+                     workers=workers, echo=echo, force=force)
     click.echo(format_rows(rows))
     failed = sum(r["status"] == "failed" for r in rows)
     if failed:

@@ -8,7 +8,7 @@ import sys
 import click
 import numpy as np
 
-from kescl.cli.base import main
+from kescl.cli.base import force_option, main
 from kescl.errors import KesclError
 from kescl.tabulate import DEFAULT_AZIMUTHS
 
@@ -38,8 +38,9 @@ def exr_options(command):
 @click.option("--non-reciprocal", is_flag=True,
               help="Anisotropic table over phi_d in [0, 360) deg (reciprocity flag 0).")
 @exr_options
+@force_option
 def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal, pixel_type,
-             compression):
+             compression, force):
     """Evaluate MODEL_FILE densely with OpenCL and write a BRDF table.
 
     The MERL table is the canonical 90 theta_h x 90 theta_d x 180 phi_d grid,
@@ -49,9 +50,11 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
     only the cells that symmetry leaves distinct computed. EXR tables are
     described in formats/exr-table.md.
     """
+    from kescl.fileio import check_outputs
     from kescl.io.convert import format_of, parse_shape, tabulate_model
     from kescl.models import load_model
 
+    check_outputs([output], [model_file], force=force)
     fmt = fmt or format_of(output)
     if fmt not in ("merl", "aniso", "exr", "exr-aniso"):
         raise KesclError(f"tabulate writes tables, not '{fmt}'; use a .binary, .bsdf or .exr name.")
@@ -79,16 +82,19 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
               help="Slices: comma-separated phi_d angles (deg).")
 @click.option("--phi-h", "phi_h", default="0,45,90,135", show_default=True,
               help="Slices of an anisotropic table: comma-separated phi_h angles (deg).")
+@force_option
 def convert(input_path, output_path, to, isotropize, allow_rounding, pixel_type, compression,
-            phi_h_bins, phi_d, phi_h):
+            phi_h_bins, phi_d, phi_h, force):
     """Convert a table between MERL .binary, the anisotropic .bsdf and EXR.
 
     Refuses conversions that would lose information unless told: anisotropic to
     MERL averages over the fabric rotation (--isotropize). `--to slices` writes
     theta_d x theta_h pictures at the chosen phi_d (and phi_h) for image viewers.
     """
+    from kescl.fileio import check_outputs
     from kescl.io.convert import convert as convert_table
 
+    check_outputs([output_path], [input_path], force=force)
     click.echo(convert_table(input_path, output_path, to, isotropize_ok=isotropize,
                              allow_rounding=allow_rounding, pixel_type=pixel_type,
                              compression=compression, phi_h_bins=phi_h_bins,
@@ -120,13 +126,16 @@ def info(files):
               help="Output CSV (default: stdout).")
 @click.option("--precision", type=click.Choice(["float32", "float64"]), default="float64",
               show_default=True)
-def eval_cmd(model_file, csv_path, output, precision):
+@force_option
+def eval_cmd(model_file, csv_path, output, precision, force):
     """Evaluate MODEL_FILE at the directions of a CSV; writes the rows with r, g, b appended (1/sr)."""
     from kescl.cl.evaluate import evaluate
+    from kescl.fileio import check_outputs
     from kescl.geometry import angles_to_dirs
     from kescl.io.dirs_csv import read_direction_csv, write_rows
     from kescl.models import load_model
 
+    check_outputs([output], [model_file, csv_path], force=force)
     model = load_model(model_file)
     header, rows, angles = read_direction_csv(csv_path)
     wi, wo = angles_to_dirs(*np.radians(angles).T) if len(angles) else (np.zeros((0, 3)),) * 2
@@ -176,9 +185,18 @@ def bench(models, azimuths, precision, repeats, render_width, fit_capture, fit_m
 
 @main.command()
 @click.argument("out_dir", type=click.Path(file_okay=False))
-def demo(out_dir):
+@force_option
+def demo(out_dir, force):
     """Run the main job end to end on the built-in virtual OGM device; writes into OUT_DIR."""
+    from pathlib import Path
+
     from kescl.demo import run_demo
 
+    folder = Path(out_dir)
+    if folder.is_dir() and any(folder.iterdir()) and not force:
+        raise KesclError(f"{out_dir} is not empty and the demo would replace files in it; choose a new "
+                         f"folder or pass --force.")
+    if folder.exists() and not folder.is_dir():
+        raise KesclError(f"{out_dir} is a file; the demo writes into a folder.")
     written = run_demo(out_dir)
     click.echo(f"demo done: {len(written)} files in {out_dir}")

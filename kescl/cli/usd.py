@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from kescl.cli.base import main
+from kescl.cli.base import force_option, main
 
 
 @main.command("export-usd")
@@ -19,7 +19,8 @@ from kescl.cli.base import main
 @click.option("--aniso-shape", default=None,
               help="Resolution N_TH,N_PH,N_TD,N_PD of an aniso table (default MoonRay's 90,360,90,180).")
 @click.option("--name", default=None, help="Material name (default: the model file's name).")
-def export_usd(model_file, output, tint, tables, aniso_shape, name):
+@force_option
+def export_usd(model_file, output, tint, tables, aniso_shape, name, force):
     """Write a UsdShade Material for MODEL_FILE (formats/usd-material.md).
 
     MaterialX standard_surface (and OpenPBR Surface by variant) with anisotropic
@@ -28,17 +29,21 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name):
     """
     from pathlib import Path
 
+    from kescl.fileio import check_outputs, commit_together
     from kescl.io.convert import parse_shape
     from kescl.models import load_model
-    from kescl.usd import export_material, write_tables
+    from kescl.usd import export_material, table_paths, write_tables
 
-    model = load_model(model_file)
     out = Path(output)
     kinds = tuple(k.strip() for k in tables.split(",") if k.strip() and k.strip() != "none")
-    paths = write_tables(model, out.resolve().parent, out.stem, kinds,
-                         aniso_shape=parse_shape(aniso_shape, 4, "an anisotropic table"),
-                         show_progress=True)
-    export_material(model, out, paths, tint, model_path=model_file, name=name)
+    planned = table_paths(out.resolve().parent, out.stem, kinds)
+    check_outputs([out, *planned.values()], [model_file], force=force)
+    model = load_model(model_file)
+    with commit_together():                     # the layer and its tables appear together or not at all
+        paths = write_tables(model, out.resolve().parent, out.stem, kinds,
+                             aniso_shape=parse_shape(aniso_shape, 4, "an anisotropic table"),
+                             show_progress=True)
+        export_material(model, out, paths, tint, model_path=model_file, name=name)
     made = ", ".join(str(p) for p in paths.values())
     click.echo(f"wrote {out} (material for model '{model.name}'" + (f"; tables {made})" if made else ")"))
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from kescl.cli.base import main
+from kescl.cli.base import force_option, main
 from kescl.errors import KesclError
 from kescl.render import (DEFAULT_ENV_LIGHTS, DEFAULT_FOV_DEG, DEFAULT_LIGHT_DEG, DEFAULT_VIEW_DEG,
                           MAX_FOV_DEG, SHAPES)
@@ -61,8 +61,9 @@ def _direction(angles, what: str):
               help="Render N fabric orientations over 0..180 degrees into a contact sheet.")
 @click.option("--frames", is_flag=True, help="With --turntable: also write each frame (OUTPUT-NNN.png).")
 @click.option("--precision", type=click.Choice(["float32", "float64"]), default="float32", show_default=True)
+@force_option
 def render(source, output, shape, width, height, light, light_rgb, camera, fov, orientation, tint, spp,
-           env, env_lights, env_scale, exposure, exr_path, turntable, frames, precision):
+           env, env_lights, env_scale, exposure, exr_path, turntable, frames, precision, force):
     """Render a model (.json) or a table (MERL .binary, anisotropic, .exr) on a sphere, swatch or drape.
 
     Direct lighting by one directional light and, optionally, an environment
@@ -78,9 +79,13 @@ def render(source, output, shape, width, height, light, light_rgb, camera, fov, 
       kescl render satin.json -o turn.png --turntable 8 --width 160
     """
     from kescl import render as R
+    from kescl.fileio import check_outputs, commit_together
 
     if exr_path and turntable is not None:
         raise KesclError("--exr writes one image; leave it out with --turntable.")
+    stem = Path(output)
+    frame_paths = [stem.with_name(f"{stem.stem}-{k:03d}.png") for k in range(turntable or 0)] if frames else []
+    check_outputs([output, exr_path, *frame_paths], [source, env], force=force)
     scene = dict(shape=shape, width=width, height=height, view_dir=_direction(camera, "camera"),
                  light_dir=None if light is None else _direction(light, "light"), fov=math.radians(fov),
                  spp=spp, light_rgb=light_rgb, env=env, env_lights=env_lights, env_scale=env_scale,
@@ -90,9 +95,10 @@ def render(source, output, shape, width, height, light, light_rgb, camera, fov, 
     if turntable is None:
         res = R.render_layers(src, orientation=math.radians(orientation), **scene)
         ev = R.auto_exposure(res.rgb, res.alpha) if exposure is None else exposure
-        R.save_png(res.rgb, output, res.alpha, ev, note=note)
-        if exr_path:
-            R.save_exr(res.rgb, exr_path, res.alpha)
+        with commit_together():               # the PNG and the EXR appear together or not at all
+            R.save_png(res.rgb, output, res.alpha, ev, note=note)
+            if exr_path:
+                R.save_exr(res.rgb, exr_path, res.alpha)
         click.echo(f"wrote {output} ({res.rgb.shape[1]} x {res.rgb.shape[0]}, {shape}, {src.name}, "
                    f"exposure {ev:+.2f} EV, {res.seconds:.2f} s)" + (f" and {exr_path}" if exr_path else ""))
         return
@@ -101,11 +107,10 @@ def render(source, output, shape, width, height, light, light_rgb, camera, fov, 
     ev = R.auto_exposure(first.rgb, first.alpha) if exposure is None else exposure  # one exposure for all
     tiles = [R.tone_map(r.rgb, r.alpha, ev) for r in results]
     labels = [f"psi {math.degrees(p):.1f} deg" for p in psis]
-    R.save_png(R.contact_sheet(tiles, labels), output, note=note + ", turntable")
-    if frames:
-        stem = Path(output)
-        for k, tile in enumerate(tiles):
-            R.save_png(tile, stem.with_name(f"{stem.stem}-{k:03d}.png"), note=f"{note}, {labels[k]}")
+    with commit_together():
+        R.save_png(R.contact_sheet(tiles, labels), output, note=note + ", turntable")
+        for path, tile, label in zip(frame_paths, tiles, labels):
+            R.save_png(tile, path, note=f"{note}, {label}")
     click.echo(f"wrote {output} ({turntable} orientations, {shape}, {src.name}, exposure {ev:+.2f} EV, "
                f"{sum(r.seconds for r in results):.2f} s)")
 
@@ -133,7 +138,8 @@ def _captures_and_model(files):
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
               help="Folder for the PNG figures (created if missing).")
-def plot(files, out_dir):
+@force_option
+def plot(files, out_dir, force):
     """Draw the seed paper's figures for CAPTURE... [MODEL.json] into a folder.
 
     Figures follow the seed's: the specular plane against deviation for the
@@ -147,11 +153,14 @@ def plot(files, out_dir):
     Example:
       kescl plot satin.capture satin-full.capture satin.json -o figures/
     """
-    from kescl.plots import make_plots
+    from kescl.fileio import check_outputs, commit_together
+    from kescl.plots import FIGURES, make_plots
 
+    check_outputs([Path(out_dir) / name for name in FIGURES], files, force=force)
     captures, model = _captures_and_model(files)
     skipped = []
-    written = make_plots(captures, model, out_dir, skipped)
+    with commit_together():
+        written = make_plots(captures, model, out_dir, skipped)
     for p in written:
         click.echo(f"wrote {p}")
     for name, why in skipped:
@@ -164,15 +173,18 @@ def plot(files, out_dir):
               help="HTML file to write (self-contained: images embedded, no network needed).")
 @click.option("--preview-size", type=click.IntRange(32, 1024), default=256, show_default=True,
               help="Pixels across each preview render.")
-def report(files, output, preview_size):
+@force_option
+def report(files, output, preview_size, force):
     """Write one HTML page about CAPTURE... MODEL.json: figures, errors, provenance, previews.
 
     \b
     Example:
       kescl report satin.capture satin-full.capture satin.json -o satin.html
     """
+    from kescl.fileio import check_outputs
     from kescl.report import write_report
 
+    check_outputs([output], files, force=force)
     captures, model = _captures_and_model(files)
     if model is None:
         raise KesclError("a report needs the fitted model file (MODEL.json) after the captures.")

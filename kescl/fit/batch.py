@@ -20,7 +20,7 @@ from pathlib import Path
 
 from kescl import __version__
 from kescl.errors import KesclError
-from kescl.fileio import atomic_write, sha256_file
+from kescl.fileio import atomic_write, check_outputs, sha256_file
 
 SUMMARY = "summary.tsv"
 GROUP_SEPARATOR = "+"   # "spec.capture+full.capture" fits both captures together
@@ -132,8 +132,14 @@ def format_rows(rows: list[dict]) -> str:
 
 
 def fit_batch(groups: list[str], models: list[str], out_dir, options: dict | None = None,
-              scheduler: str | None = None, workers: int | None = None, echo=None) -> list[dict]:
-    """Run every (capture group x model) fit on Dask; returns the summary rows (also in OUT/summary.tsv)."""
+              scheduler: str | None = None, workers: int | None = None, echo=None,
+              force: bool = False) -> list[dict]:
+    """Run every (capture group x model) fit on Dask; returns the summary rows (also in OUT/summary.tsv).
+
+    A model file whose fit must be redone replaces the existing one only with
+    ``force`` (kescl.fileio.check_outputs); unchanged fits are skipped and
+    summary.tsv is the batch's own record, rewritten on every run.
+    """
     from dask.distributed import Client, LocalCluster, as_completed
 
     from kescl.fit.fitter import fit_model  # noqa: F401  (import errors surface here, not per task)
@@ -143,7 +149,8 @@ def fit_batch(groups: list[str], models: list[str], out_dir, options: dict | Non
     for m in models:
         get_model_class(m, "fit-batch --models")
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise KesclError(f"{out_dir} is a file; fit-batch writes into a folder.")
     jobs = plan_jobs(groups, models, out_dir, options)
     rows: dict[int, dict] = {}
     todo = []
@@ -152,6 +159,13 @@ def fit_batch(groups: list[str], models: list[str], out_dir, options: dict | Non
             rows[i] = _skipped_row(job)
         else:
             todo.append(i)
+    inputs = [p for job in jobs for p in job["paths"]]
+    check_outputs([out_dir / SUMMARY], inputs, force=True)       # never over a capture
+    check_outputs([jobs[i]["output"] for i in todo], inputs, force=force)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise KesclError(f"cannot make the folder {out_dir} ({exc.strerror}).") from None
     say = echo or (lambda msg: None)
     say(f"{len(jobs)} fit(s): {len(jobs) - len(todo)} unchanged, {len(todo)} to run")
     if todo:

@@ -220,16 +220,16 @@ def test_torn_and_damaged_journals(tmp_path):
     intact = path.read_bytes()
     with open(path, "ab") as fh:
         fh.write(b'{"kind":"sample","i":3,"f":[0.1')       # killed mid-write
-    j = Journal.open(path)
+    j = Journal.open(path, check_content=False)     # line mechanics only: no capture content here
     assert [r["i"] for r in j.records] == [0, 1, 2] and path.read_bytes() == intact
     j.append({"kind": "sample", "i": 3})
     j.close()
-    assert [r["i"] for r in Journal.open(path).records] == [0, 1, 2, 3]
+    assert [r["i"] for r in Journal.open(path, check_content=False).records] == [0, 1, 2, 3]
     lines = path.read_bytes().split(b"\n")
     lines[2] = lines[2].replace(b'"i":1', b'"i":7')
     path.write_bytes(b"\n".join(lines))
     with pytest.raises(KesclError, match="damaged at line 3"):
-        Journal.open(path)
+        Journal.open(path, check_content=False)
 
 
 @pytest.mark.slow

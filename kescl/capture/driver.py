@@ -218,7 +218,9 @@ def _run_locked(out: Path, plan, port, *, resume, reduced, sim, timeout, retries
         journal = Journal.open(jpath)
         header = journal.header
         the_plan = _plan_from_header(header)
-        session = sum(r["kind"] == "session" for r in journal.records)
+        # Each resume gets a new device session (fresh virtual noise and faults), even after a
+        # resume that failed before measuring: its session record is written before connecting.
+        session = 1 + sum(r["kind"] == "session" for r in journal.records)
         port = port or header["port"]
         if port == "sim" and header.get("sim"):
             from kescl.capture.device import SimOptions
@@ -238,38 +240,50 @@ def _run_locked(out: Path, plan, port, *, resume, reduced, sim, timeout, retries
         return _finish(out, journal, the_plan, link_stats=None)
     already = f", {len(done)} already in the journal" if done else ""
     echo(f"plan {the_plan.name}: {the_plan.n} samples{already}")
-    with _connection(port, sim, timeout, retries, session) as link:
-        ogm = Ogm(link)
-        axes = _plan_axes(the_plan, ogm)
-        if journal is None:
-            journal = Journal.create(jpath, {
-                "plan": {"name": the_plan.name, "sha256": the_plan.sha256,
-                         "poses": the_plan.poses.tolist()},
-                "port": port, "sim": sim.to_dict() if port == "sim" else ogm.sim,
-                "device": ogm.identity, "started": utc_now(),
-                "white_reference": {"plate": ogm.white_plate, "reflectance": ogm.white_reflectance},
-                "driver": {"kescl": __version__, "timeout_s": timeout, "retries": retries},
-            })
-        elif {k: journal.header["device"][k] for k in ("maker", "model", "serial")} != \
-                {k: ogm.identity[k] for k in ("maker", "model", "serial")}:
-            journal.close()
-            raise KesclError(f"the OGM on {link.port} is {ogm.identity['model']} serial {ogm.identity['serial']}, "
-                             f"but the journal was started on serial {journal.header['device']['serial']}; "
-                             f"resume on the same device.")
+    if journal is not None:
         try:
-            _measure(ogm, the_plan, axes, journal, done, echo)
-        except LinkError as exc:
-            journal.close()
-            raise KesclError(f"{str(exc).rstrip('.')}; the journal {jpath} is intact, so "
-                             f"`kescl capture --resume {out}` continues once the device answers.") from None
+            _start_session(journal, the_plan.n - len(done))
         except JournalWriteError as exc:
             journal.close()
             raise KesclError(f"{str(exc).rstrip('.')}, so `kescl capture --resume {out}` continues "
                              f"once the problem is fixed (e.g. space freed).") from None
-        except BaseException:
-            journal.close()
+    new = journal is None
+    try:
+        with _connection(port, sim, timeout, retries, session) as link:
+            ogm = Ogm(link)
+            axes = _plan_axes(the_plan, ogm)
+            if journal is None:
+                journal = Journal.create(jpath, {
+                    "plan": {"name": the_plan.name, "sha256": the_plan.sha256,
+                             "poses": the_plan.poses.tolist()},
+                    "port": port, "sim": sim.to_dict() if port == "sim" else ogm.sim,
+                    "device": ogm.identity, "started": utc_now(),
+                    "white_reference": {"plate": ogm.white_plate, "reflectance": ogm.white_reflectance},
+                    "driver": {"kescl": __version__, "timeout_s": timeout, "retries": retries},
+                })
+            elif {k: journal.header["device"][k] for k in ("maker", "model", "serial")} != \
+                    {k: ogm.identity[k] for k in ("maker", "model", "serial")}:
+                raise KesclError(f"the OGM on {link.port} is {ogm.identity['model']} serial "
+                                 f"{ogm.identity['serial']}, but the journal was started on serial "
+                                 f"{journal.header['device']['serial']}; resume on the same device.")
+            if new:
+                _start_session(journal, the_plan.n)
+            _measure(ogm, the_plan, axes, journal, done, echo)
+            stats = dict(link.stats)
+    except LinkError as exc:
+        if journal is None:
             raise
-        stats = dict(link.stats)
+        journal.close()
+        raise KesclError(f"{str(exc).rstrip('.')}; the journal {jpath} is intact, so "
+                         f"`kescl capture --resume {out}` continues once the device answers.") from None
+    except JournalWriteError as exc:
+        journal.close()
+        raise KesclError(f"{str(exc).rstrip('.')}, so `kescl capture --resume {out}` continues "
+                         f"once the problem is fixed (e.g. space freed).") from None
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        raise
     return _finish(out, journal, the_plan, link_stats=stats)
 
 
@@ -297,10 +311,12 @@ def _plan_axes(plan: Plan, ogm: Ogm) -> np.ndarray:
     return axes
 
 
+def _start_session(journal: Journal, remaining: int) -> None:
+    journal.append({"kind": "session", "started": utc_now(), "time": time.time(), "remaining": remaining})
+
+
 def _measure(ogm: Ogm, plan: Plan, axes: np.ndarray, journal: Journal, done: set[int], echo) -> None:
     remaining = np.array([i for i in range(plan.n) if i not in done], dtype=np.int64)
-    journal.append({"kind": "session", "started": utc_now(), "time": time.time(),
-                    "remaining": int(remaining.size)})
     ogm.ensure_homed()
     whites, step_s = _calibrate_white(ogm, sorted(set(plan.poses[remaining, 0].tolist())), journal)
     order, travel_s = order_poses(axes[remaining], ogm.speeds, ogm.settle_s, start=ogm.position)

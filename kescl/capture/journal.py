@@ -174,8 +174,12 @@ class Journal:
         return cls(path, header, [])
 
     @classmethod
-    def open(cls, path) -> "Journal":
-        """Reopen a journal for resuming: drop a torn last line, refuse damage elsewhere."""
+    def open(cls, path, *, check_content: bool = True) -> "Journal":
+        """Reopen a journal for resuming: drop a torn last line, refuse damage elsewhere.
+
+        ``check_content`` checks the header and records against the capture
+        journal's schemas (off only for tests of the line mechanics).
+        """
         path = Path(path)
         data = read_bounded(path, MAX_JOURNAL_BYTES, "a capture journal")
         lines = data.split(b"\n")
@@ -194,9 +198,10 @@ class Journal:
             raise KesclError(f"{path} is not a kescl capture journal (version {JOURNAL_VERSION}).")
         # Good checksums say the bytes are as written, not that kescl wrote them: check the content.
         end = ", so it cannot be resumed safely"
-        validate(parsed[0], HEADER_SCHEMA, f"journal {path} line 1", "the header", end)
-        for number, record in enumerate(parsed[1:], start=2):
-            validate(record, RECORD_SCHEMA, f"journal {path} line {number}", "the record", end)
+        if check_content:
+            validate(parsed[0], HEADER_SCHEMA, f"journal {path} line 1", "the header", end)
+            for number, record in enumerate(parsed[1:], start=2):
+                validate(record, RECORD_SCHEMA, f"journal {path} line {number}", "the record", end)
         if good_bytes != len(data):
             with open(path, "r+b") as fh:                     # cut the torn tail before appending
                 fh.truncate(good_bytes)

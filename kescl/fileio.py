@@ -93,7 +93,23 @@ def check_outputs(outputs: Iterable, inputs: Iterable = (), *, force: bool = Fal
             raise KesclError(f"{out} is a folder; give a file name for the output.")
         if (out.exists() or out.is_symlink()) and not force:
             raise KesclError(f"{out} already exists; choose another name or pass --force to replace it.")
+        _check_folder(out)
     return outs
+
+
+def _check_folder(out: Path) -> None:
+    """Refuse before any work an output whose folder cannot hold it (a fit is not lost at the end)."""
+    folder = out.absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent                     # the nearest existing ancestor; the rest is made
+    if not folder.is_dir():
+        raise write_error(out, OSError(errno.ENOTDIR, "not a folder"))
+    if not os.access(folder, os.W_OK | os.X_OK):   # EROFS, or no permission (root passes this one)
+        try:
+            read_only = os.statvfs(folder).f_flag & os.ST_RDONLY
+        except OSError:
+            read_only = False
+        raise write_error(out, OSError(errno.EROFS if read_only else errno.EACCES, "not writable"))
 
 
 # --- atomic writes --------------------------------------------------------------------------

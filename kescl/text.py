@@ -70,6 +70,10 @@ def csv_rows(text: str, where: str):
         except StopIteration:
             return
         except csv.Error as exc:
+            if "field limit" in str(exc):
+                raise KesclError(f"{where} line {reader.line_num}: a cell longer than "
+                                 f"{csv.field_size_limit():,} characters; a CSV cell holds one number or "
+                                 f"column name.") from None
             raise KesclError(f"{where} line {reader.line_num}: not readable as CSV ({exc}).") from None
         long = next((c for c in row if len(c) > MAX_CELL_CHARS), None)
         if long is not None:

@@ -414,8 +414,14 @@ def save_stage(stage, out_path: Path) -> None:
     from kescl.fileio import atomic_path
 
     with atomic_path(out_path, suffix=out_path.suffix or ".usda") as tmp:
-        if not stage.GetRootLayer().Export(str(tmp)):
-            raise KesclError(f"{out_path}: USD could not write the layer.")
+        try:
+            written = stage.GetRootLayer().Export(str(tmp))
+        except Exception:                        # pxr.Tf.ErrorException: USD's own write errors
+            written = False
+        if not written:
+            st = os.statvfs(tmp.parent)
+            why = "the disk is full" if st.f_bavail == 0 else "USD could not write the layer"
+            raise KesclError(f"cannot write {out_path}: {why}; nothing was written.")
 
 
 TABLE_NAMES = {"merl": "{stem}.binary", "exr": "{stem}.exr", "aniso": "{stem}.bsdf",

@@ -22,7 +22,8 @@ from kescl.fileio import read_bounded
 MAX_TEXT_BYTES = 32 * 2**20
 MAX_CELL_CHARS = 1000          # the longest cell a number or a column name needs, with room to spare
 
-_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.I)
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:nan|inf|infinity)",
+                     re.IGNORECASE | re.ASCII)
 
 
 def parse_number(text: str) -> float:

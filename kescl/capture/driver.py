@@ -184,10 +184,11 @@ def _connection(port: str, sim, timeout: float, retries: int, session: int = 0):
             server.close()
 
 
-def _plan_from_header(header: dict) -> Plan:
+def _plan_from_header(header: dict, jpath) -> Plan:
     plan = Plan(header["plan"]["name"], canonical_poses(header["plan"]["poses"]))
     if plan.sha256 != header["plan"]["sha256"]:
-        raise KesclError("the journal's plan does not match its recorded hash; the journal is damaged.")
+        raise KesclError(f"journal {jpath} line 1: the plan does not match its recorded hash, so the "
+                         f"journal is damaged and cannot be resumed safely.")
     return plan
 
 
@@ -217,14 +218,18 @@ def _run_locked(out: Path, plan, port, *, resume, reduced, sim, timeout, retries
                               f"; start it with `kescl capture --plan ... -o {out}`."))
         journal = Journal.open(jpath)
         header = journal.header
-        the_plan = _plan_from_header(header)
+        the_plan = _plan_from_header(header, jpath)
         # Each resume gets a new device session (fresh virtual noise and faults), even after a
         # resume that failed before measuring: its session record is written before connecting.
         session = 1 + sum(r["kind"] == "session" for r in journal.records)
         port = port or header["port"]
         if port == "sim" and header.get("sim"):
             from kescl.capture.device import SimOptions
-            sim = SimOptions(**header["sim"])
+            try:
+                sim = SimOptions(**header["sim"])
+            except KesclError as exc:
+                journal.close()
+                raise KesclError(f"journal {jpath} line 1: {exc}") from None
     else:
         if jpath.exists():
             raise KesclError(f"an unfinished capture journal {jpath} exists; continue it with "

@@ -31,7 +31,7 @@ def test_kernel_cache_lives_in_the_user_cache_and_is_reused(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "POCL_CACHE_DIR"}
     env["XDG_CACHE_HOME"] = str(cache)
     run = lambda: subprocess.run([sys.executable, "-m", "kescl", "tabulate", str(EXAMPLE), "-o",
-                                  "t.binary", "--azimuths", "8"], capture_output=True, text=True,
+                                  "t.binary", "--azimuths", "8", "--force"], capture_output=True, text=True,
                                  cwd=tmp_path, env=env)
     pocl = cache / "kescl" / "pocl"
     # compiled kernels, not the scratch files PoCL leaves at the top level

@@ -107,7 +107,7 @@ def test_cli_report(tmp_path, specular_capture):
                                     str(out), "--preview-size", "48"])
     assert res.exit_code == 0, res.output
     assert out.stat().st_size > 10_000
-    res = CliRunner().invoke(main, ["report", specular_capture.meta["path"], "-o", str(out)])
+    res = CliRunner().invoke(main, ["report", specular_capture.meta["path"], "-o", str(tmp_path / "r2.html")])
     assert res.exit_code == 1 and "needs the fitted model" in res.output
 
 

@@ -65,6 +65,9 @@ HEADER_SCHEMA = {
     "then": {"properties": {"sim": _SIM_OPTIONS}, "required": ["sim"]},
 }
 RGB = numbers(3, NONNEG)
+THETA = {"type": "number", "minimum": 0, "maximum": 90}
+PHI = {"type": "number", "minimum": -360, "maximum": 360}
+GEOMETRY = {"type": "array", "prefixItems": [THETA, PHI, THETA, PHI], "minItems": 4, "maxItems": 4}
 RECORD_SCHEMA = {
     "type": "object", "required": ["kind"],
     "properties": {"kind": {"enum": ["session", "white", "sample"]}},
@@ -81,7 +84,7 @@ RECORD_SCHEMA = {
         {"if": {"properties": {"kind": {"const": "sample"}}},
          "then": {"required": ["i", "pos", "geometry", "f", "raw", "spread", "exposure_ms", "white", "time"],
                   "properties": {"i": {"type": "integer", "minimum": 0}, "pos": numbers(4),
-                                 "geometry": numbers(4), "f": RGB, "raw": RGB, "spread": RGB,
+                                 "geometry": GEOMETRY, "f": RGB, "raw": RGB, "spread": RGB,
                                  "exposure_ms": {"type": "number", "exclusiveMinimum": 0},
                                  "white": RGB, "time": NUMBER}}},
     ],

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from kescl.errors import KesclError
+from kescl.fileio import pending_or_exists
 from kescl.models.base import Model
 
 KESCL_SHADER_ID = "kescl_fabric"
@@ -278,7 +279,7 @@ def check_tables(tables: dict | None, where) -> dict:
     for kind, path in tables.items():
         if kind not in TABLE_INPUTS:
             raise KesclError(f"unknown table kind '{kind}'; kescl references {', '.join(TABLE_INPUTS)}.")
-        if not Path(path).exists():
+        if not pending_or_exists(path):           # written in the same commit_together() counts
             raise KesclError(f"{path}: no such table file to reference from {where}.")
     return tables
 
@@ -415,20 +416,24 @@ def export_material(model: Model, out_path: str | os.PathLike, tables: dict | No
 
 def save_stage(stage, out_path: Path) -> None:
     """Export to a temporary name beside out_path, then rename (the file is never half-written)."""
-    import tempfile
+    from kescl.fileio import atomic_path
 
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out_path.stem}.", suffix=out_path.suffix or ".usda",
-                               dir=out_path.parent)
-    os.close(fd)
-    try:
-        if not stage.GetRootLayer().Export(tmp):
-            raise KesclError(f"{out_path}: USD could not write the layer.")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out_path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(out_path, suffix=out_path.suffix or ".usda") as tmp:
+        try:
+            written = stage.GetRootLayer().Export(str(tmp))
+        except Exception:                        # pxr.Tf.ErrorException: USD's own write errors
+            written = False
+        if not written:
+            st = os.statvfs(tmp.parent)
+            why = "the disk is full" if st.f_bavail == 0 else "USD could not write the layer"
+            raise KesclError(f"cannot write {out_path}: {why}; nothing was written.")
+
+
+def table_paths(out_dir, stem: str, kinds) -> dict:
+    """{kind: path} of the tables write_tables makes (see kescl.io.dispatch.table_paths)."""
+    from kescl.io.dispatch import table_paths as paths
+
+    return paths(out_dir, stem, kinds)
 
 
 def write_tables(model: Model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "exr"), *,

@@ -20,10 +20,11 @@ import numpy as np
 from kescl import __version__
 from kescl.capture import protocol as P
 from kescl.capture.file import Capture, utc_now, write_capture
-from kescl.capture.journal import Journal, journal_path
+from kescl.capture.journal import Journal, JournalWriteError, capture_lock, journal_path
 from kescl.capture.link import Link, LinkError
 from kescl.capture.plans import Plan, canonical_poses, load_plan, order_poses
 from kescl.errors import KesclError
+from kescl.fileio import check_outputs
 from kescl.progress import progress
 
 DEFAULT_TIMEOUT_S = 1.0
@@ -157,16 +158,17 @@ def fmt_duration(seconds: float) -> str:
 
 
 @contextlib.contextmanager
-def _connection(port: str, sim, timeout: float, retries: int):
+def _connection(port: str, sim, timeout: float, retries: int, session: int = 0):
     """A Link to ``port``; ``sim`` starts a virtual OGM on a pty in a thread of this process.
 
     A thread (not a child process) so that killing the capture kills its
-    device with it and a resumed run starts a fresh one.
+    device with it and a resumed run starts a fresh one; ``session`` (how many
+    runs came before) gives that fresh device its own noise and fault streams.
     """
     server = None
     if port == "sim":
         from kescl.capture.device import PtyServer, SimOptions, VirtualOGM
-        server = PtyServer(VirtualOGM(sim or SimOptions())).start()
+        server = PtyServer(VirtualOGM(sim or SimOptions(), session=session)).start()
         path = server.path
     else:
         path = port
@@ -182,10 +184,11 @@ def _connection(port: str, sim, timeout: float, retries: int):
             server.close()
 
 
-def _plan_from_header(header: dict) -> Plan:
+def _plan_from_header(header: dict, jpath) -> Plan:
     plan = Plan(header["plan"]["name"], canonical_poses(header["plan"]["poses"]))
     if plan.sha256 != header["plan"]["sha256"]:
-        raise KesclError("the journal's plan does not match its recorded hash; the journal is damaged.")
+        raise KesclError(f"journal {jpath} line 1: the plan does not match its recorded hash, so the "
+                         f"journal is damaged and cannot be resumed safely.")
     return plan
 
 
@@ -200,7 +203,14 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
     """
     echo = echo or (lambda _msg: None)
     out = Path(out_path)
+    with capture_lock(out):             # a second capture or resume of this name is refused at once
+        return _run_locked(out, plan, port, resume=resume, reduced=reduced, sim=sim, timeout=timeout,
+                           retries=retries, force=force, echo=echo)
+
+
+def _run_locked(out: Path, plan, port, *, resume, reduced, sim, timeout, retries, force, echo) -> Capture:
     jpath = journal_path(out)
+    session = 0
     if resume:
         if not jpath.exists():
             raise KesclError(f"{out} has no journal to resume" +
@@ -208,19 +218,26 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
                               f"; start it with `kescl capture --plan ... -o {out}`."))
         journal = Journal.open(jpath)
         header = journal.header
-        the_plan = _plan_from_header(header)
+        the_plan = _plan_from_header(header, jpath)
+        # Each resume gets a new device session (fresh virtual noise and faults), even after a
+        # resume that failed before measuring: its session record is written before connecting.
+        session = 1 + sum(r["kind"] == "session" for r in journal.records)
         port = port or header["port"]
         if port == "sim" and header.get("sim"):
             from kescl.capture.device import SimOptions
-            sim = SimOptions(**header["sim"])
+            try:
+                sim = SimOptions(**header["sim"])
+            except KesclError as exc:
+                journal.close()
+                raise KesclError(f"journal {jpath} line 1: {exc}") from None
     else:
         if jpath.exists():
             raise KesclError(f"an unfinished capture journal {jpath} exists; continue it with "
                              f"`kescl capture --resume {out}` or delete it to start over.")
-        if out.exists() and not force:
-            raise KesclError(f"{out} already exists; choose another name or pass --force to replace it.")
         if port is None or plan is None:
             raise KesclError("a new capture needs --port and --plan.")
+        plan_file = None if plan in ("specular", "full") else plan
+        check_outputs([out], [plan_file], force=force)
         the_plan = load_plan(plan, reduced)
         journal = None
     done = _done_indices(journal, the_plan) if journal else set()
@@ -228,34 +245,50 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
         return _finish(out, journal, the_plan, link_stats=None)
     already = f", {len(done)} already in the journal" if done else ""
     echo(f"plan {the_plan.name}: {the_plan.n} samples{already}")
-    with _connection(port, sim, timeout, retries) as link:
-        ogm = Ogm(link)
-        axes = _plan_axes(the_plan, ogm)
-        if journal is None:
-            journal = Journal.create(jpath, {
-                "plan": {"name": the_plan.name, "sha256": the_plan.sha256,
-                         "poses": the_plan.poses.tolist()},
-                "port": port, "sim": sim.to_dict() if port == "sim" else ogm.sim,
-                "device": ogm.identity, "started": utc_now(),
-                "white_reference": {"plate": ogm.white_plate, "reflectance": ogm.white_reflectance},
-                "driver": {"kescl": __version__, "timeout_s": timeout, "retries": retries},
-            })
-        elif {k: journal.header["device"][k] for k in ("maker", "model", "serial")} != \
-                {k: ogm.identity[k] for k in ("maker", "model", "serial")}:
-            journal.close()
-            raise KesclError(f"the OGM on {link.port} is {ogm.identity['model']} serial {ogm.identity['serial']}, "
-                             f"but the journal was started on serial {journal.header['device']['serial']}; "
-                             f"resume on the same device.")
+    if journal is not None:
         try:
+            _start_session(journal, the_plan.n - len(done))
+        except JournalWriteError as exc:
+            journal.close()
+            raise KesclError(f"{str(exc).rstrip('.')}, so `kescl capture --resume {out}` continues "
+                             f"once the problem is fixed (e.g. space freed).") from None
+    new = journal is None
+    try:
+        with _connection(port, sim, timeout, retries, session) as link:
+            ogm = Ogm(link)
+            axes = _plan_axes(the_plan, ogm)
+            if journal is None:
+                journal = Journal.create(jpath, {
+                    "plan": {"name": the_plan.name, "sha256": the_plan.sha256,
+                             "poses": the_plan.poses.tolist()},
+                    "port": port, "sim": sim.to_dict() if port == "sim" else ogm.sim,
+                    "device": ogm.identity, "started": utc_now(),
+                    "white_reference": {"plate": ogm.white_plate, "reflectance": ogm.white_reflectance},
+                    "driver": {"kescl": __version__, "timeout_s": timeout, "retries": retries},
+                })
+            elif {k: journal.header["device"][k] for k in ("maker", "model", "serial")} != \
+                    {k: ogm.identity[k] for k in ("maker", "model", "serial")}:
+                raise KesclError(f"the OGM on {link.port} is {ogm.identity['model']} serial "
+                                 f"{ogm.identity['serial']}, but the journal was started on serial "
+                                 f"{journal.header['device']['serial']}; resume on the same device.")
+            if new:
+                _start_session(journal, the_plan.n)
             _measure(ogm, the_plan, axes, journal, done, echo)
-        except LinkError as exc:
-            journal.close()
-            raise KesclError(f"{str(exc).rstrip('.')}; the journal {jpath} is intact, so "
-                             f"`kescl capture --resume {out}` continues once the device answers.") from None
-        except BaseException:
-            journal.close()
+            stats = dict(link.stats)
+    except LinkError as exc:
+        if journal is None:
             raise
-        stats = dict(link.stats)
+        journal.close()
+        raise KesclError(f"{str(exc).rstrip('.')}; the journal {jpath} is intact, so "
+                         f"`kescl capture --resume {out}` continues once the device answers.") from None
+    except JournalWriteError as exc:
+        journal.close()
+        raise KesclError(f"{str(exc).rstrip('.')}, so `kescl capture --resume {out}` continues "
+                         f"once the problem is fixed (e.g. space freed).") from None
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        raise
     return _finish(out, journal, the_plan, link_stats=stats)
 
 
@@ -283,10 +316,12 @@ def _plan_axes(plan: Plan, ogm: Ogm) -> np.ndarray:
     return axes
 
 
+def _start_session(journal: Journal, remaining: int) -> None:
+    journal.append({"kind": "session", "started": utc_now(), "time": time.time(), "remaining": remaining})
+
+
 def _measure(ogm: Ogm, plan: Plan, axes: np.ndarray, journal: Journal, done: set[int], echo) -> None:
     remaining = np.array([i for i in range(plan.n) if i not in done], dtype=np.int64)
-    journal.append({"kind": "session", "started": utc_now(), "time": time.time(),
-                    "remaining": int(remaining.size)})
     ogm.ensure_homed()
     whites, step_s = _calibrate_white(ogm, sorted(set(plan.poses[remaining, 0].tolist())), journal)
     order, travel_s = order_poses(axes[remaining], ogm.speeds, ogm.settle_s, start=ogm.position)
@@ -370,7 +405,12 @@ def _finish(out: Path, journal: Journal, plan: Plan, link_stats) -> Capture:
                   spread=np.array([r["spread"] for r in samples]),
                   exposure=np.array([r["exposure_ms"] for r in samples]),
                   white=np.array([r["white"] for r in samples]))
-    write_capture(out, cap)
+    try:
+        write_capture(out, cap)
+    except KesclError as exc:
+        journal.close()
+        raise KesclError(f"{str(exc).rstrip('.')}; the journal {journal.path} holds every sample, so "
+                         f"`kescl capture --resume {out}` writes the capture once that is fixed.") from None
     journal.remove()
     return cap
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from kescl.cli.base import main
+from kescl.cli.base import force_option, main
 from kescl.errors import KesclError
 from kescl.tabulate import DEFAULT_AZIMUTHS
 
@@ -76,8 +76,9 @@ def apply_grazing_cap(model, cap, what):
 @nonstandard_option
 @grazing_cap_option
 @exr_options
+@force_option
 def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal, sampling,
-             nonstandard_size, pixel_type, compression, grazing_cap):
+             nonstandard_size, pixel_type, compression, grazing_cap, force):
     """Evaluate MODEL_FILE densely with OpenCL and write a BRDF table.
 
     The MERL table is the canonical 90 theta_h x 90 theta_d x 180 phi_d grid,
@@ -87,10 +88,12 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
     only the cells that symmetry leaves distinct computed. EXR tables are
     described in formats/exr-table.md.
     """
+    from kescl.fileio import check_outputs
     from kescl.io.dispatch import parse_shape, tabulate_model, tabulation_for
     from kescl.io.registry import ANISO
     from kescl.models import load_model
 
+    check_outputs([output], [model_file], force=force)
     _, kind = tabulation_for(output, fmt)
     aniso = kind == ANISO
     dims = parse_shape(shape, 4 if aniso else 3, "an anisotropic table" if aniso else "an isotropic table")
@@ -118,17 +121,20 @@ def tabulate(model_file, output, fmt, shape, azimuths, precision, non_reciprocal
               help="Slices: comma-separated phi_d angles (deg).")
 @click.option("--phi-h", "phi_h", default="0,45,90,135", show_default=True,
               help="Slices of an anisotropic table: comma-separated phi_h angles (deg).")
+@force_option
 @nonstandard_option
 def convert(input_path, output_path, to, isotropize, allow_rounding, pixel_type, compression,
-            phi_h_bins, phi_d, phi_h, nonstandard_size):
+            phi_h_bins, phi_d, phi_h, nonstandard_size, force):
     """Convert a table between MERL .binary, the anisotropic .bsdf and EXR.
 
     Refuses conversions that would lose information unless told: anisotropic to
     MERL averages over the fabric rotation (--isotropize). `--to slices` writes
     theta_d x theta_h pictures at the chosen phi_d (and phi_h) for image viewers.
     """
+    from kescl.fileio import check_outputs
     from kescl.io.dispatch import convert as convert_table
 
+    check_outputs([output_path], [input_path], force=force)
     click.echo(convert_table(input_path, output_path, to, isotropize_ok=isotropize,
                              allow_rounding=allow_rounding, pixel_type=pixel_type,
                              compression=compression, phi_h_bins=phi_h_bins,
@@ -189,13 +195,16 @@ def models_cmd():
               help="Output CSV (default: stdout).")
 @click.option("--precision", type=click.Choice(["float32", "float64"]), default="float64",
               show_default=True)
-def eval_cmd(model_file, csv_path, output, precision):
+@force_option
+def eval_cmd(model_file, csv_path, output, precision, force):
     """Evaluate MODEL_FILE at the directions of a CSV; writes the rows with r, g, b appended (1/sr)."""
     from kescl.cl.evaluate import evaluate
+    from kescl.fileio import check_outputs
     from kescl.geometry import angles_to_dirs
     from kescl.io.dirs_csv import read_direction_csv, write_rows
     from kescl.models import load_model
 
+    check_outputs([output], [model_file, csv_path], force=force)
     model = load_model(model_file)
     header, rows, angles = read_direction_csv(csv_path)
     wi, wo = angles_to_dirs(*np.radians(angles).T) if len(angles) else (np.zeros((0, 3)),) * 2

@@ -189,6 +189,16 @@ def model_brdf(model, isotropic: bool = False, azimuths: int = 64, precision: st
     return f_iso
 
 
+def table_paths(out_dir, stem: str, kinds) -> dict:
+    """{name: out_dir/<file name>} of the tables write_tables makes, known before writing them
+    (so a command can check its outputs first)."""
+    choices = registry.tabulations()
+    unknown = [k for k in kinds if k not in choices]
+    if unknown:
+        raise KesclError(f"unknown table kind(s) {', '.join(unknown)}; choose from {', '.join(choices)}.")
+    return {k: Path(out_dir) / choices[k][0].output_name(stem, choices[k][1]) for k in kinds}
+
+
 def write_tables(model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "exr"), *,
                  aniso_shape=None, azimuths: int | None = None, show_progress: bool = False) -> dict:
     """Tabulate ``model`` into ``out_dir`` once per tabulation name in ``kinds``; {name: path}.
@@ -199,11 +209,7 @@ def write_tables(model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "e
     from kescl.tabulate import DEFAULT_AZIMUTHS, tabulate_iso
 
     choices = registry.tabulations()
-    unknown = [k for k in kinds if k not in choices]
-    if unknown:
-        raise KesclError(f"unknown table kind(s) {', '.join(unknown)}; choose from {', '.join(choices)}.")
-    out_dir = Path(out_dir)
-    paths = {k: out_dir / choices[k][0].output_name(stem, choices[k][1]) for k in kinds}
+    paths = table_paths(out_dir, stem, kinds)
     iso = None
     if any(choices[k][1] == ISO for k in kinds):
         iso = tabulate_iso(model, azimuths or DEFAULT_AZIMUTHS, show_progress=show_progress)

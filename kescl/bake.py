@@ -25,7 +25,7 @@ from pathlib import Path
 from kescl import __version__
 from kescl.errors import KesclError
 
-BAKE_VERSION = 1
+BAKE_VERSION = 2  # 2: the stand-in is the multi-lobe standard_surface fit
 MANIFEST = "bake.json"
 
 
@@ -149,23 +149,16 @@ def _bake_material(mat_path: str, options: dict, folder: Path, digest: str, show
     manifest = {"format": "kescl-bake", "version": BAKE_VERSION, "material": mat_path, "hash": digest,
                 "model": model.name, "model_file": options["model_file"],
                 "tables": {k: p.name for k, p in paths.items()},
-                "fit": {**fit.ggx_params(), "sheen": fit.sheen, "sheen_color": fit.sheen_color.tolist(),
-                        "sheen_roughness": fit.sheen_roughness, "error": fit.error}}
+                "stand_in": fit.to_dict()}
     with atomic_write(folder / MANIFEST, "w") as fh:
         fh.write(json.dumps(manifest, indent=2) + "\n")
     return manifest
 
 
 def _fit_from(manifest: dict):
-    import numpy as np
+    from kescl.usd import StandIn
 
-    from kescl.usd import SurfaceFit
-
-    f = manifest["fit"]
-    return SurfaceFit(alpha_x=f["alpha_x"], alpha_y=f["alpha_y"], eta=f["eta"],
-                      diffuse=np.asarray(f["diffuse"]), specular=np.asarray(f["specular"]),
-                      sheen=f["sheen"], sheen_color=np.asarray(f["sheen_color"]),
-                      sheen_roughness=f["sheen_roughness"], error=f["error"])
+    return StandIn.from_dict(manifest["stand_in"])
 
 
 def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None,

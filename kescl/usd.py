@@ -39,8 +39,23 @@ FIT_THETA_I_DEG = (5.0, 20.0, 35.0, 50.0, 65.0, 78.0)
 FIT_PHI_I = 8
 FIT_VIEWS = 96
 LOG_FLOOR = 1e-3       # log(floor + f cos_i cos_o): keeps the peak from dominating the fit
-SHEEN_ROUGHNESS = 0.5
-SHEEN_MIN_GAIN = 0.05  # add sheen only if it cuts the fit error by at least this fraction
+METRIC_FLOOR = 1e-6    # fit_metrics' log10 ratio: floor x the model's mean keeps zeros finite
+LOBE_MIN_GAIN = 0.05   # keep a coat or sheen lobe only if it cuts the fit error by this fraction
+FIT_MAX_NFEV = 30     # least-squares evaluations per lobe configuration and round
+FIT_SUBSAMPLE = 3     # the fit uses every 3rd direction pair of fit_directions
+# Prior on the fibre's refractive index: textile polymers lie near 1.53-1.57
+# (polyester, nylon, silk, cotton); a 10 % change in eta costs as much as a
+# 0.2 RMS log error over the whole fit set. ETA_BOUNDS only keeps it finite.
+ETA_PRIOR = 1.55
+ETA_PRIOR_SIGMA = 0.1
+ETA_PRIOR_WEIGHT = 0.2
+ETA_BOUNDS = (1.05, 2.9)
+# A fabric's peak is many fibres' highlights: brighter than one dielectric
+# interface at a sensible eta gives, so the specular and coat weights (soft
+# range 0-1 in MaterialX) may exceed 1, up to this.
+WEIGHT_MAX = 2.0
+# Above this median relative error the stand-in is reported with a warning.
+STANDIN_WARN_MEDIAN_REL = 0.25
 
 
 # --- fitting an analytic surface to the model ------------------------------------
@@ -60,68 +75,29 @@ def fit_directions() -> tuple[np.ndarray, np.ndarray]:
     return np.repeat(wi, len(wo), axis=0), np.tile(wo, (len(wi), 1))
 
 
-@dataclass
-class SurfaceFit:
-    """Anisotropic GGX (kescl's ggx-aniso) fitted to a model, plus an optional sheen lobe."""
+def fit_ggx(model: Model, wi=None, wo=None) -> tuple[dict, float]:
+    """One anisotropic GGX lobe (kescl's ggx-aniso) fitted to ``model``: (its params, RMS log error).
 
-    alpha_x: float                 # GGX roughness along the weft
-    alpha_y: float                 # along the warp
-    eta: float                     # dielectric index (Fresnel)
-    diffuse: np.ndarray            # Lambertian albedo, RGB
-    specular: np.ndarray           # specular scale, RGB, <= 1
-    sheen: float = 0.0             # sheen weight (0: not used)
-    sheen_color: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    sheen_roughness: float = SHEEN_ROUGHNESS
-    error: float = 0.0             # RMS log error of the fit
-    error_without_sheen: float = 0.0
-
-    def ggx_params(self) -> dict:
-        return {"alpha_x": self.alpha_x, "alpha_y": self.alpha_y, "eta": self.eta,
-                "diffuse": self.diffuse.tolist(), "specular": self.specular.tolist()}
-
-
-def sheen_lobe(wi: np.ndarray, wo: np.ndarray, roughness: float) -> np.ndarray:
-    """The 'Charlie' sheen distribution (Estevez & Kulla) with Neubelt & Pettineo's visibility.
-
-    D = (2 + 1/r) sin(theta_h)^(1/r) / (2 pi), V = 1 / (4 (cos_i + cos_o - cos_i cos_o)),
-    f = D V: the shape MaterialX's sheen_bsdf uses, up to its albedo scaling.
-    """
-    h = wi + wo
-    h = h / np.linalg.norm(h, axis=1, keepdims=True)
-    sin_h = np.sqrt(np.maximum(1.0 - h[:, 2] ** 2, 0.0))
-    inv_r = 1.0 / roughness
-    d = (2.0 + inv_r) * sin_h ** inv_r / (2.0 * np.pi)
-    ci, co = wi[:, 2], wo[:, 2]
-    return d / (4.0 * (ci + co - ci * co))
-
-
-def fit_surface(model: Model) -> SurfaceFit:
-    """Fit kescl's ggx-aniso model (and, where it helps, a sheen lobe) to ``model``.
-
-    Least squares on log(floor + f cos_i cos_o) over :func:`fit_directions`,
-    floor = LOG_FLOOR x the mean of the source's f cos_i cos_o, bounded so the
-    result maps onto the shaders (specular scale <= 1, albedo <= 1).
+    The stand-in's starting point: least squares on log(floor + f cos_i cos_o)
+    over :func:`fit_directions`, floor = LOG_FLOOR x the mean of the source's
+    f cos_i cos_o.
     """
     from scipy.optimize import least_squares
 
     from kescl.models.ggx import GGXAniso
 
-    wi, wo = fit_directions()
+    if wi is None:
+        wi, wo = fit_directions()
     cc = (wi[:, 2] * wo[:, 2])[:, None]
-    target = model.reference(wi, wo) * cc
-    if not np.all(np.isfinite(target)) or target.max() <= 0:
-        raise KesclError(f"model '{model.name}' gives no finite, positive reflectance to fit a "
-                         "surface shader to.")
+    target = _target(model, wi, wo) * cc
     floor = LOG_FLOOR * float(target.mean())
     log_target = np.log(floor + target)
 
-    def ggx(x):
+    def residual(x):
         p = {"alpha_x": math.exp(x[0]), "alpha_y": math.exp(x[1]), "eta": x[2],
              "diffuse": x[3:6], "specular": x[6:9]}
-        return GGXAniso(p, source="surface fit").reference(wi, wo) * cc
-
-    def residual(x):
-        return (np.log(floor + ggx(x)) - log_target).ravel()
+        f = GGXAniso(p, source="surface fit").reference(wi, wo) * cc
+        return (np.log(floor + f) - log_target).ravel()
 
     lo = np.r_[math.log(2e-3), math.log(2e-3), 1.05, np.zeros(3), np.zeros(3)]
     hi = np.r_[0.0, 0.0, 2.9, np.ones(3), np.ones(3)]
@@ -129,24 +105,198 @@ def fit_surface(model: Model) -> SurfaceFit:
     res = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", max_nfev=400,
                         ftol=1e-6, xtol=1e-6, gtol=1e-6)
     x = res.x
-    fit = SurfaceFit(alpha_x=math.exp(x[0]), alpha_y=math.exp(x[1]), eta=float(x[2]),
-                     diffuse=x[3:6].copy(), specular=x[6:9].copy())
-    fit.error = fit.error_without_sheen = float(np.sqrt(np.mean(res.fun ** 2)))
+    params = {"alpha_x": math.exp(x[0]), "alpha_y": math.exp(x[1]), "eta": float(x[2]),
+              "diffuse": x[3:6].copy(), "specular": x[6:9].copy()}
+    return params, float(np.sqrt(np.mean(res.fun ** 2)))
 
-    # Sheen where it helps: a per-channel weight on a fixed-roughness sheen lobe,
-    # fitted to what GGX leaves (log residual, bounded weights), kept if it pays.
-    base = ggx(x)
-    lobe = (sheen_lobe(wi, wo, SHEEN_ROUGHNESS) * cc[:, 0])[:, None]
 
-    def with_sheen(w):
-        return (np.log(floor + base + lobe * w[None, :]) - log_target).ravel()
+def _target(model: Model, wi, wo) -> np.ndarray:
+    f = model.reference(wi, wo)
+    if not np.all(np.isfinite(f)) or f.max() <= 0:
+        raise KesclError(f"model '{model.name}' gives no finite, positive reflectance to fit a "
+                         "surface shader to.")
+    return f
 
-    sres = least_squares(with_sheen, np.full(3, 0.05), bounds=(np.zeros(3), np.ones(3)))
-    err = float(np.sqrt(np.mean(sres.fun ** 2)))
-    if err < (1.0 - SHEEN_MIN_GAIN) * fit.error and sres.x.max() > 0:
-        weight = float(sres.x.max())
-        fit.sheen, fit.sheen_color, fit.error = weight, sres.x / weight, err
-    return fit
+
+def fit_metrics(fitted: np.ndarray, reference: np.ndarray) -> dict:
+    """The stand-in's error in readable terms, over every (direction, channel) of the fit set.
+
+    median_rel / p90_rel: median and 90th percentile of |fit - model| / model
+    (where the model is positive); rms_decades: RMS of log10(fit / model), each
+    floored at METRIC_FLOOR x the model's mean so that zeros stay finite.
+    """
+    ok = reference > 0
+    rel = np.abs(fitted[ok] - reference[ok]) / reference[ok]
+    floor = METRIC_FLOOR * float(reference.mean())
+    dec = np.log10((floor + np.maximum(fitted, 0.0)) / (floor + reference))
+    return {"median_rel": float(np.median(rel)), "p90_rel": float(np.percentile(rel, 90)),
+            "rms_decades": float(np.sqrt(np.mean(dec * dec)))}
+
+
+@dataclass
+class StandIn:
+    """The analytic stand-in: MaterialX standard_surface inputs fitted to a model.
+
+    ``inputs`` are standard_surface input values by their MaterialX names,
+    exactly what the layer authors and what :mod:`kescl.materialx` evaluates;
+    ``lobes`` the lobes beyond diffuse + specular that the fit kept, with the
+    fraction of the error each saved; ``metrics`` the fit's error (fit_metrics).
+    """
+
+    inputs: dict
+    lobes: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
+    rms_log_error: float = 0.0
+
+    @property
+    def eta(self) -> float:
+        return float(self.inputs["specular_IOR"])
+
+    def lobe_alphas(self, lobe: str) -> tuple[float, float]:
+        """(alpha along the weft, alpha along the warp) of the specular or coat lobe."""
+        from kescl.materialx import roughness_anisotropy
+
+        a_t, a_b = roughness_anisotropy(self.inputs[f"{lobe}_roughness"], self.inputs[f"{lobe}_anisotropy"])
+        return (a_b, a_t) if self.inputs[f"{lobe}_rotation"] == 0.25 else (a_t, a_b)
+
+    def warning(self) -> str | None:
+        m = self.metrics.get("median_rel")
+        if m is not None and m > STANDIN_WARN_MEDIAN_REL:
+            return (f"the analytic stand-in is far from the model: median relative error {m:.0%} "
+                    f"(above {STANDIN_WARN_MEDIAN_REL:.0%}); renderers that use the MaterialX or preview "
+                    "shaders will not look like the fabric; the kescl shader's tables do.")
+        return None
+
+    def to_dict(self) -> dict:
+        val = lambda v: [float(x) for x in v] if isinstance(v, (tuple, list, np.ndarray)) else float(v)
+        return {"standard_surface": {k: val(v) for k, v in self.inputs.items()}, "lobes": dict(self.lobes),
+                "metrics": dict(self.metrics), "rms_log_error": self.rms_log_error}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "StandIn":
+        inputs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d["standard_surface"].items()}
+        return cls(inputs=inputs, lobes=dict(d.get("lobes", {})), metrics=dict(d.get("metrics", {})),
+                   rms_log_error=float(d.get("rms_log_error", 0.0)))
+
+
+def _lobe_inputs(prefix: str, ax: float, ay: float) -> dict:
+    r, a, rot = standard_surface_roughness(ax, ay)
+    return {f"{prefix}_roughness": r, f"{prefix}_anisotropy": a, f"{prefix}_rotation": rot}
+
+
+class _Layout:
+    """The free parameters of one lobe configuration, as a vector for least squares."""
+
+    def __init__(self, coat: bool, sheen: bool):
+        self.coat, self.sheen = coat, sheen
+        self.names, lo, hi = [], [], []
+
+        def add(name, n, a, b):
+            self.names.append((name, n))
+            lo.extend([a] * n)
+            hi.extend([b] * n)
+        add("base_color", 3, 0.0, 1.0)
+        add("specular", 1, 0.0, WEIGHT_MAX)
+        add("specular_color", 3, 0.0, 1.0)
+        add("spec_log_alpha", 2, math.log(2e-3), 0.0)
+        add("log_eta", 1, math.log(ETA_BOUNDS[0]), math.log(ETA_BOUNDS[1]))
+        if coat:
+            add("coat", 1, 0.0, WEIGHT_MAX)
+            add("coat_log_alpha", 2, math.log(2e-3), 0.0)
+        if sheen:
+            add("sheen", 1, 0.0, 1.0)
+            add("sheen_color", 3, 0.0, 1.0)
+            add("sheen_roughness", 1, 0.05, 1.0)
+        self.lo, self.hi = np.array(lo), np.array(hi)
+
+    def split(self, x) -> dict:
+        out, k = {}, 0
+        for name, n in self.names:
+            out[name] = x[k:k + n]
+            k += n
+        return out
+
+    def pack(self, parts: dict) -> np.ndarray:
+        x = np.concatenate([np.atleast_1d(np.asarray(parts[name], dtype=float)) for name, _ in self.names])
+        return np.clip(x, self.lo + 1e-9, self.hi - 1e-9)
+
+    def inputs(self, x) -> dict:
+        p = self.split(x)
+        eta = float(math.exp(p["log_eta"][0]))
+        inputs = {"base": 1.0, "base_color": tuple(p["base_color"]), "specular": float(p["specular"][0]),
+                  "specular_color": tuple(p["specular_color"]), "specular_IOR": eta,
+                  **_lobe_inputs("specular", *np.exp(p["spec_log_alpha"]))}
+        if self.coat:
+            inputs.update({"coat": float(p["coat"][0]), "coat_color": (1.0, 1.0, 1.0), "coat_IOR": eta,
+                           **_lobe_inputs("coat", *np.exp(p["coat_log_alpha"]))})
+        if self.sheen:
+            inputs.update({"sheen": float(p["sheen"][0]), "sheen_color": tuple(p["sheen_color"]),
+                           "sheen_roughness": float(p["sheen_roughness"][0])})
+        return inputs
+
+
+def fit_surface(model: Model) -> StandIn:
+    """Fit MaterialX standard_surface to ``model`` (evaluated as MaterialX defines it).
+
+    Diffuse + an anisotropic specular lobe (one fibre family), then, each kept
+    only if it cuts the RMS log error by LOBE_MIN_GAIN: an anisotropic coat lobe
+    with its own roughness, anisotropy and rotation (the other fibre family) and
+    a sheen lobe. Least squares on log(floor + f cos_i cos_o) over
+    :func:`fit_directions`, plus a prior on η (ETA_PRIOR, ETA_PRIOR_SIGMA in
+    log η): Fresnel only rescales a fabric's specular term, so the data alone
+    would push η to whatever bound lets the scale reach the peak. The coat
+    shares the specular lobe's η (one fibre material).
+    """
+    from scipy.optimize import least_squares
+
+    from kescl.materialx import standard_surface_brdf
+
+    wi, wo = fit_directions()
+    ref = _target(model, wi, wo)
+    floor = LOG_FLOOR * float(ref.mean())
+    # fit on every FIT_SUBSAMPLE-th pair (the metrics use them all)
+    sub = slice(None, None, FIT_SUBSAMPLE)
+    fwi, fwo, log_target = wi[sub], wo[sub], np.log(floor + ref[sub])
+    prior_scale = math.sqrt(log_target.size) * ETA_PRIOR_WEIGHT / ETA_PRIOR_SIGMA
+
+    def solve(layout: _Layout, x0):
+        def residual(x):
+            f = standard_surface_brdf(layout.inputs(x), fwi, fwo)
+            data = (np.log(floor + f) - log_target).ravel()
+            prior = prior_scale * (layout.split(x)["log_eta"] - math.log(ETA_PRIOR))
+            return np.concatenate([data, prior])
+
+        res = least_squares(residual, x0, bounds=(layout.lo, layout.hi), x_scale="jac",
+                            max_nfev=FIT_MAX_NFEV, ftol=1e-6, xtol=1e-6, gtol=1e-6)
+        return res.x, float(np.sqrt(np.mean(res.fun[:-1] ** 2)))
+
+    ggx, _ = fit_ggx(model, wi, wo)
+    spec_alpha = np.log([ggx["alpha_x"], ggx["alpha_y"]])
+    start = {"base_color": ggx["diffuse"], "specular": 1.0, "specular_color": np.clip(ggx["specular"], 0.05, 1.0),
+             "spec_log_alpha": spec_alpha, "log_eta": math.log(ETA_PRIOR)}
+    layout = _Layout(coat=False, sheen=False)
+    x, err = solve(layout, layout.pack(start))
+    parts, lobes = layout.split(x), {}
+
+    # the other fibre family: a coat lobe, started stretched the other way
+    coat_layout = _Layout(coat=True, sheen=False)
+    best = solve(coat_layout, coat_layout.pack({**parts, "coat": 0.5,
+                                               "coat_log_alpha": parts["spec_log_alpha"][::-1]}))
+    if best[1] < (1.0 - LOBE_MIN_GAIN) * err:
+        lobes["coat"] = round(1.0 - best[1] / err, 4)
+        layout, (x, err) = coat_layout, best
+        parts = layout.split(x)
+
+    sheen_layout = _Layout(coat=layout.coat, sheen=True)
+    sx, serr = solve(sheen_layout, sheen_layout.pack({**parts, "sheen": 0.3, "sheen_color": np.full(3, 0.3),
+                                                       "sheen_roughness": 0.5}))
+    if serr < (1.0 - LOBE_MIN_GAIN) * err:
+        lobes["sheen"] = round(1.0 - serr / err, 4)
+        layout, x, err = sheen_layout, sx, serr
+
+    inputs = layout.inputs(x)
+    metrics = fit_metrics(standard_surface_brdf(inputs, wi, wo), ref)
+    return StandIn(inputs=inputs, lobes=lobes, metrics=metrics, rms_log_error=err)
 
 
 # --- mapping (alpha_x, alpha_y) onto the shaders' roughness conventions -------------
@@ -287,7 +437,7 @@ def check_tint(tint):
     return tint
 
 
-def author_material(stage, mat_path: str, model: Model, fit: SurfaceFit, layer_dir: Path, *,
+def author_material(stage, mat_path: str, model: Model, fit: StandIn, layer_dir: Path, *,
                     tables: dict | None = None, tint=None, model_path=None,
                     kescl_shader_path: str | None = None):
     """Author the fabric's Material at ``mat_path`` on ``stage`` (its edit target).
@@ -300,49 +450,41 @@ def author_material(stage, mat_path: str, model: Model, fit: SurfaceFit, layer_d
 
     tables = check_tables(tables, mat_path)
     tint = check_tint(tint)
-    diffuse = tint if tint is not None else np.clip(fit.diffuse, 0.0, 1.0)
+    std_inputs = dict(fit.inputs)
+    if tint is not None:
+        std_inputs["base_color"] = tuple(tint)
+    diffuse = np.clip(std_inputs["base_color"], 0.0, 1.0)
     color = lambda v: Gf.Vec3f(*(float(x) for x in v))
     F, C3 = Sdf.ValueTypeNames.Float, Sdf.ValueTypeNames.Color3f
     material = UsdShade.Material.Define(stage, mat_path)
     mprim = material.GetPrim()
     mprim.SetCustomDataByKey("kescl:model", model.name)
 
-    # MaterialX standard_surface
-    r, a, rot = standard_surface_roughness(fit.alpha_x, fit.alpha_y)
+    # MaterialX standard_surface: the fitted inputs, as kescl.materialx evaluated them
     std = UsdShade.Shader.Define(stage, f"{mat_path}/StandardSurface")
     std.SetShaderId("ND_standard_surface_surfaceshader")
-    for k, t, v in (("base", F, 1.0), ("base_color", C3, color(diffuse)), ("specular", F, 1.0),
-                    ("specular_color", C3, color(fit.specular)), ("specular_roughness", F, r),
-                    ("specular_IOR", F, fit.eta), ("specular_anisotropy", F, a),
-                    ("specular_rotation", F, rot)):
-        _set(std, k, t, v)
-    if fit.sheen > 0:
-        for k, t, v in (("sheen", F, fit.sheen), ("sheen_color", C3, color(fit.sheen_color)),
-                        ("sheen_roughness", F, fit.sheen_roughness)):
-            _set(std, k, t, v)
+    for k, v in sorted(std_inputs.items()):
+        if isinstance(v, (tuple, list, np.ndarray)):
+            _set(std, k, C3, color(v))
+        else:
+            _set(std, k, F, float(v))
     std_out = std.CreateOutput("out", Sdf.ValueTypeNames.Token)
 
-    # OpenPBR Surface
-    r2, a2, axis = open_pbr_roughness(fit.alpha_x, fit.alpha_y)
+    # OpenPBR Surface: the same lobes in OpenPBR's conventions (specular, coat, fuzz)
     pbr = UsdShade.Shader.Define(stage, f"{mat_path}/OpenPBRSurface")
     pbr.SetShaderId("ND_open_pbr_surface_surfaceshader")
-    for k, t, v in (("base_weight", F, 1.0), ("base_color", C3, color(diffuse)),
-                    ("specular_weight", F, 1.0), ("specular_color", C3, color(fit.specular)),
-                    ("specular_roughness", F, r2), ("specular_roughness_anisotropy", F, a2),
-                    ("specular_ior", F, fit.eta)):
+    for k, t, v in open_pbr_inputs(fit, std_inputs["base_color"]):
         _set(pbr, k, t, v)
-    if fit.sheen > 0:
-        for k, t, v in (("fuzz_weight", F, fit.sheen), ("fuzz_color", C3, color(fit.sheen_color)),
-                        ("fuzz_roughness", F, fit.sheen_roughness)):
-            _set(pbr, k, t, v)
     pbr_out = pbr.CreateOutput("out", Sdf.ValueTypeNames.Token)
-    mprim.SetCustomDataByKey("kescl:openPbrTangent", axis)
+    mprim.SetCustomDataByKey("kescl:openPbrTangent", open_pbr_roughness(*fit.lobe_alphas("specular"))[2])
+    if fit.inputs.get("coat", 0.0) > 0:
+        mprim.SetCustomDataByKey("kescl:openPbrCoatTangent", open_pbr_roughness(*fit.lobe_alphas("coat"))[2])
 
     # UsdPreviewSurface fallback (universal render context)
     prev = UsdShade.Shader.Define(stage, f"{mat_path}/PreviewSurface")
     prev.SetShaderId("UsdPreviewSurface")
     for k, t, v in (("diffuseColor", C3, color(diffuse)), ("useSpecularWorkflow", Sdf.ValueTypeNames.Int, 0),
-                    ("metallic", F, 0.0), ("roughness", F, preview_roughness(fit.alpha_x, fit.alpha_y)),
+                    ("metallic", F, 0.0), ("roughness", F, preview_roughness(*fit.lobe_alphas("specular"))),
                     ("ior", F, fit.eta)):
         _set(prev, k, t, v)
     material.CreateSurfaceOutput().ConnectToSource(prev.CreateOutput("surface", Sdf.ValueTypeNames.Token))
@@ -370,15 +512,60 @@ def author_material(stage, mat_path: str, model: Model, fit: SurfaceFit, layer_d
             material.CreateSurfaceOutput("mtlx").ConnectToSource(output)
     vset.SetVariantSelection("standard_surface")
 
-    mprim.SetCustomDataByKey("kescl:surfaceFit", {
-        "alpha_x": fit.alpha_x, "alpha_y": fit.alpha_y, "eta": fit.eta,
-        "rms_log_error": fit.error, "sheen": fit.sheen})
+    mprim.SetCustomDataByKey("kescl:surfaceFit", surface_fit_record(fit))
     return material
+
+
+def record_stand_ins(stage, fits: dict) -> None:
+    """The layer's customLayerData["kescl"]["standIns"]: each material's stand-in error."""
+    stage.GetRootLayer().customLayerData = {"kescl": {"standIns": {
+        path: surface_fit_record(fit) for path, fit in sorted(fits.items())}}}
+
+
+def surface_fit_record(fit: StandIn) -> dict:
+    """What the layer records about the stand-in's fit (customData, formats/usd-material.md)."""
+    record = {"network": "standard_surface", "median_rel_error": fit.metrics["median_rel"],
+              "p90_rel_error": fit.metrics["p90_rel"], "rms_decades": fit.metrics["rms_decades"],
+              "rms_log_error": fit.rms_log_error, "eta": fit.eta,
+              "lobes": ",".join(["diffuse", "specular", *fit.lobes]),
+              "warn_median_rel_error": STANDIN_WARN_MEDIAN_REL}
+    if fit.warning():
+        record["warning"] = fit.warning()
+    return record
+
+
+def open_pbr_inputs(fit: StandIn, base_color) -> list:
+    """OpenPBR Surface inputs carrying the stand-in's lobes (specular, coat, fuzz = sheen).
+
+    Roughness by OpenPBR's own convention (:func:`open_pbr_roughness`); its
+    anisotropy follows geometry_tangent / geometry_coat_tangent, recorded per
+    lobe in customData. This mapping is not itself fitted: the error recorded is
+    standard_surface's (OpenPBR's coat also darkens and re-roughens the base).
+    """
+    from pxr import Gf, Sdf
+
+    F, C3 = Sdf.ValueTypeNames.Float, Sdf.ValueTypeNames.Color3f
+    color = lambda v: Gf.Vec3f(*(float(x) for x in v))
+    p = fit.inputs
+    r, a, _ = open_pbr_roughness(*fit.lobe_alphas("specular"))
+    out = [("base_weight", F, 1.0), ("base_color", C3, color(base_color)),
+           ("specular_weight", F, float(p["specular"])), ("specular_color", C3, color(p["specular_color"])),
+           ("specular_roughness", F, r), ("specular_roughness_anisotropy", F, a),
+           ("specular_ior", F, fit.eta)]
+    if p.get("coat", 0.0) > 0:
+        rc, ac, _ = open_pbr_roughness(*fit.lobe_alphas("coat"))
+        out += [("coat_weight", F, float(p["coat"])), ("coat_color", C3, color(p["coat_color"])),
+                ("coat_roughness", F, rc), ("coat_roughness_anisotropy", F, ac),
+                ("coat_ior", F, float(p["coat_IOR"]))]
+    if p.get("sheen", 0.0) > 0:
+        out += [("fuzz_weight", F, float(p["sheen"])), ("fuzz_color", C3, color(p["sheen_color"])),
+                ("fuzz_roughness", F, float(p["sheen_roughness"]))]
+    return out
 
 
 def export_material(model: Model, out_path: str | os.PathLike, tables: dict | None = None,
                     tint=None, *, model_path: str | os.PathLike | None = None,
-                    name: str | None = None, fit: SurfaceFit | None = None) -> Path:
+                    name: str | None = None, fit: StandIn | None = None) -> Path:
     """Write a UsdShade Material for ``model`` to ``out_path`` (.usda/.usd/.usdc); returns the path.
 
     ``tables`` maps a table format (merl, aniso, exr, exr-aniso) to an existing
@@ -400,8 +587,10 @@ def export_material(model: Model, out_path: str | os.PathLike, tables: dict | No
     Usd.ModelAPI(root).SetKind(Kind.Tokens.component)
     stage.SetDefaultPrim(root)
     UsdGeom.Scope.Define(stage, f"/{name}/Materials")
-    author_material(stage, f"/{name}/Materials/{name}", model, fit, out_path.resolve().parent,
+    mat_path = f"/{name}/Materials/{name}"
+    author_material(stage, mat_path, model, fit, out_path.resolve().parent,
                     tables=tables, tint=tint, model_path=model_path)
+    record_stand_ins(stage, {mat_path: fit})
     stage.GetRootLayer().documentation = (f"kescl fabric material for model '{model.name}' "
                                           "(formats/usd-material.md)")
     save_stage(stage, out_path)

@@ -14,7 +14,8 @@ from kescl.cli import main
 from kescl.errors import KesclError
 from kescl.models import model_from_dict
 from kescl.presets import example_model
-from kescl.usd import (export_material, fit_surface, open_pbr_roughness, register_shader_definitions,
+from kescl.usd import (export_material, fit_ggx, fit_metrics, fit_surface, open_pbr_roughness,
+                       register_shader_definitions,
                        standard_surface_roughness, write_tables)
 
 pxr = pytest.importorskip("pxr")
@@ -130,6 +131,14 @@ def test_layer_content(exported):
     assert kes.GetInput("exrTable").Get().path == "./tables/satin.exr"  # relative: the package moves
     assert kes.GetInput("anisoTable").Get().path == "./tables/satin.bsdf"
     assert list(kes.GetInput("param:rho_0").Get()) == example_model("kes").params["rho_0"].tolist()
+    # the stand-in's error, in readable metrics, on the material and in the layer's customData
+    record = material.GetPrim().GetCustomDataByKey("kescl:surfaceFit")
+    assert 0 < record["median_rel_error"] <= record["p90_rel_error"] and record["rms_decades"] > 0
+    assert record["lobes"].startswith("diffuse,specular")
+    layer_record = stage.GetRootLayer().customLayerData["kescl"]["standIns"][str(material.GetPath())]
+    assert layer_record["median_rel_error"] == record["median_rel_error"]
+    # what standard_surface holds is what kescl.materialx evaluated
+    assert std.GetInput("specular_IOR").Get() == pytest.approx(record["eta"], rel=1e-6)
 
 
 def test_package_moves(exported, tmp_path):
@@ -143,21 +152,56 @@ def test_package_moves(exported, tmp_path):
     assert kes.GetInput("exrTable").Get().resolvedPath.startswith(str(moved))
 
 
-def test_fit_recovers_ggx_and_moves_with_the_model():
+def test_ggx_seed_fit_recovers_ggx_and_moves_with_the_model():
     ggx = example_model("ggx-aniso")
-    fit = fit_surface(ggx)
-    assert fit.alpha_x == pytest.approx(0.35, rel=1e-3) and fit.alpha_y == pytest.approx(0.12, rel=1e-3)
-    assert fit.eta == pytest.approx(1.57, rel=1e-3)
-    np.testing.assert_allclose(fit.diffuse, ggx.params["diffuse"], rtol=1e-3)
-    rougher = fit_surface(ggx.with_params(alpha_y=0.5))
-    assert rougher.alpha_y == pytest.approx(0.5, rel=1e-3) and rougher.alpha_x == pytest.approx(0.35, rel=1e-3)
-    # a KES fabric: sharpen the warp curve and the fitted warp roughness drops
-    base = example_model("kes-microfacet")
-    params = dict(base.to_dict()["params"])
-    params["rho_90"] = [v * math.exp(-0.02 * i * i) for i, v in enumerate(params["rho_90"])]
-    sharper = model_from_dict({"model": "kes-microfacet", "params": params})
-    a, b = fit_surface(base), fit_surface(sharper)
-    assert abs(b.alpha_y - a.alpha_y) > 0.01 or abs(b.alpha_x - a.alpha_x) > 0.01
+    params, err = fit_ggx(ggx)
+    assert params["alpha_x"] == pytest.approx(0.35, rel=1e-3) and params["alpha_y"] == pytest.approx(0.12, rel=1e-3)
+    assert params["eta"] == pytest.approx(1.57, rel=1e-3) and err < 1e-4
+    np.testing.assert_allclose(params["diffuse"], ggx.params["diffuse"], rtol=1e-3)
+    rougher, _ = fit_ggx(ggx.with_params(alpha_y=0.5))
+    assert rougher["alpha_y"] == pytest.approx(0.5, rel=1e-3) and rougher["alpha_x"] == pytest.approx(0.35, rel=1e-3)
+
+
+class NetworkModel:
+    """A 'model' that is a standard_surface network itself: the fit must find it again."""
+
+    name = "standard_surface"
+
+    def __init__(self, inputs):
+        self.inputs = inputs
+
+    def reference(self, wi, wo):
+        from kescl.materialx import standard_surface_brdf
+        return standard_surface_brdf(self.inputs, wi, wo)
+
+
+def test_stand_in_recovers_a_two_lobe_network_and_keeps_the_coat():
+    """Weft lobe as specular, warp lobe as coat: the fit keeps the coat and finds both families."""
+    truth = {"base": 1.0, "base_color": (0.3, 0.05, 0.05), "specular": 1.0, "specular_color": (1, 1, 1),
+             "specular_IOR": 1.55, "specular_roughness": 0.35, "specular_anisotropy": 0.7,
+             "specular_rotation": 0.0, "coat": 0.8, "coat_color": (1, 1, 1), "coat_IOR": 1.55,
+             "coat_roughness": 0.25, "coat_anisotropy": 0.8, "coat_rotation": 0.25}
+    fit = fit_surface(NetworkModel(truth))
+    assert "coat" in fit.lobes and fit.lobes["coat"] > 0.05
+    assert fit.metrics["median_rel"] < 0.02
+    (sx, sy), (cx, cy) = fit.lobe_alphas("specular"), fit.lobe_alphas("coat")
+    assert (sx > sy) != (cx > cy)            # one lobe per fibre family, at right angles
+    assert 1.45 < fit.eta < 1.65
+
+
+def test_stand_in_on_a_kes_fabric_keeps_eta_sensible_and_reports_its_error():
+    fit = fit_surface(example_model("kes"))
+    assert 1.3 < fit.eta < 2.0                       # the prior, not the bound (2.9)
+    m = fit.metrics
+    assert 0 < m["median_rel"] <= m["p90_rel"] and m["rms_decades"] > 0
+    assert (fit.warning() is not None) == (m["median_rel"] > 0.25)
+
+
+def test_fit_metrics_read_as_relative_errors():
+    ref = np.array([[1.0, 2.0, 4.0], [1.0, 1.0, 1.0]])
+    m = fit_metrics(ref * 1.1, ref)
+    assert m["median_rel"] == pytest.approx(0.1) and m["p90_rel"] == pytest.approx(0.1)
+    assert m["rms_decades"] == pytest.approx(math.log10(1.1), rel=1e-4)
 
 
 def test_roughness_mappings_invert_the_materialx_conventions():

@@ -38,7 +38,15 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name):
     paths = write_tables(model, out.resolve().parent, out.stem, kinds,
                          aniso_shape=parse_shape(aniso_shape, 4, "an anisotropic table"),
                          show_progress=True)
-    export_material(model, out, paths, tint, model_path=model_file, name=name)
+    from kescl.usd import fit_surface
+
+    fit = fit_surface(model)
+    export_material(model, out, paths, tint, model_path=model_file, name=name, fit=fit)
+    if fit.warning():
+        click.echo(f"kescl: warning: {fit.warning()}", err=True)
+    m = fit.metrics
+    click.echo(f"stand-in (standard_surface, lobes {', '.join(['specular', *fit.lobes])}): median relative "
+               f"error {m['median_rel']:.1%}, p90 {m['p90_rel']:.1%}, RMS {m['rms_decades']:.3f} decades")
     made = ", ".join(str(p) for p in paths.values())
     click.echo(f"wrote {out} (material for model '{model.name}'" + (f"; tables {made})" if made else ")"))
 

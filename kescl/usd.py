@@ -41,6 +41,7 @@ FIT_VIEWS = 96
 LOG_FLOOR = 1e-3       # log(floor + f cos_i cos_o): keeps the peak from dominating the fit
 METRIC_FLOOR = 1e-6    # fit_metrics' log10 ratio: floor x the model's mean keeps zeros finite
 LOBE_MIN_GAIN = 0.05   # keep a coat or sheen lobe only if it cuts the fit error by this fraction
+LOBE_SKIP_ERROR = 0.01  # a diffuse + specular fit this close (RMS ln error) tries no more lobes
 FIT_MAX_NFEV = 30     # least-squares evaluations per lobe configuration and round
 FIT_SUBSAMPLE = 3     # the fit uses every 3rd direction pair of fit_directions
 # Prior on the fibre's refractive index: textile polymers lie near 1.53-1.57
@@ -102,7 +103,7 @@ def fit_ggx(model: Model, wi=None, wo=None) -> tuple[dict, float]:
     lo = np.r_[math.log(2e-3), math.log(2e-3), 1.05, np.zeros(3), np.zeros(3)]
     hi = np.r_[0.0, 0.0, 2.9, np.ones(3), np.ones(3)]
     x0 = np.r_[math.log(0.3), math.log(0.3), 1.5, np.full(3, 0.2), np.full(3, 0.5)]
-    res = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", max_nfev=400,
+    res = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", max_nfev=400, tr_solver="lsmr",
                         ftol=1e-6, xtol=1e-6, gtol=1e-6)
     x = res.x
     params = {"alpha_x": math.exp(x[0]), "alpha_y": math.exp(x[1]), "eta": float(x[2]),
@@ -267,16 +268,20 @@ def fit_surface(model: Model) -> StandIn:
             return np.concatenate([data, prior])
 
         res = least_squares(residual, x0, bounds=(layout.lo, layout.hi), x_scale="jac",
-                            max_nfev=FIT_MAX_NFEV, ftol=1e-6, xtol=1e-6, gtol=1e-6)
+                            max_nfev=FIT_MAX_NFEV, tr_solver="lsmr", ftol=1e-6, xtol=1e-6, gtol=1e-6)
         return res.x, float(np.sqrt(np.mean(res.fun[:-1] ** 2)))
 
-    ggx, _ = fit_ggx(model, wi, wo)
+    ggx, _ = fit_ggx(model, fwi, fwo)
     spec_alpha = np.log([ggx["alpha_x"], ggx["alpha_y"]])
     start = {"base_color": ggx["diffuse"], "specular": 1.0, "specular_color": np.clip(ggx["specular"], 0.05, 1.0),
              "spec_log_alpha": spec_alpha, "log_eta": math.log(ETA_PRIOR)}
     layout = _Layout(coat=False, sheen=False)
     x, err = solve(layout, layout.pack(start))
     parts, lobes = layout.split(x), {}
+    if err < LOBE_SKIP_ERROR:      # nothing left for another lobe to save
+        inputs = layout.inputs(x)
+        return StandIn(inputs=inputs, lobes=lobes, rms_log_error=err,
+                       metrics=fit_metrics(standard_surface_brdf(inputs, wi, wo), ref))
 
     # the other fibre family: a coat lobe, started stretched the other way
     coat_layout = _Layout(coat=True, sheen=False)

@@ -111,5 +111,5 @@ def test_cli_bake_reports_and_refuses(scene, tmp_path):
     assert missing.exit_code == 1 and "no such scene file" in missing.output
     (scene.parent / "kes-satin.json").unlink()
     gone = CliRunner().invoke(main, ["bake", str(scene)])
-    assert gone.exit_code == 1 and "kes-satin.json: no such model file" in gone.output
+    assert gone.exit_code == 1 and "kes-satin.json@: no such model file" in gone.output
     assert "Traceback" not in gone.output

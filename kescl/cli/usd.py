@@ -55,14 +55,35 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name):
 @click.argument("scene", type=click.Path(dir_okay=False))
 @click.option("--out-dir", default=None, type=click.Path(file_okay=False),
               help="Where the materials' files go (default: SCENE's name + .kescl beside it).")
-def bake(scene, out_dir):
-    """Make tables and shader inputs for the kescl materials SCENE's visible geometry uses.
+@click.option("--purpose", default="full", show_default=True, type=click.Choice(["full", "preview", "allPurpose"]),
+              help="Material purpose of the bindings to follow; falls back to allPurpose bindings as "
+                   "USD's ComputeBoundMaterial does.")
+@click.option("--include-purpose", "include_purposes", multiple=True, type=click.Choice(["guide", "proxy"]),
+              help="Also bake materials of geometry with this render purpose (default: only default and render).")
+@click.option("--allow-outside", is_flag=True,
+              help="Read model files outside the scene's folder tree (refused by default).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler for the per-material work (e.g. tcp://host:8786); default: in this "
+                   "process for a few materials, an embedded LocalCluster for many.")
+@click.option("--workers", default=None, type=click.IntRange(min=1),
+              help="Worker processes of the embedded LocalCluster (default: Dask's choice).")
+def bake(scene, out_dir, purpose, include_purposes, allow_outside, scheduler, workers):
+    """Make tables and shader inputs for the kescl materials SCENE renders.
 
     Writes SCENE.baked.usda, which sublayers SCENE and fills the materials in;
-    a rerun remakes only materials whose model file or options changed.
+    a rerun remakes only materials whose model file or options changed. Every
+    material is listed: made, up to date, failed or skipped, with the reason.
     """
+    import sys
+
     from kescl.bake import bake as bake_scene
 
-    report = bake_scene(scene, out_dir, show_progress=True)
+    report = bake_scene(scene, out_dir, show_progress=True, purpose=purpose,
+                        include_purposes=include_purposes, allow_outside=allow_outside,
+                        scheduler=scheduler, workers=workers)
     for line in report.lines():
         click.echo(line)
+    if report.failed:
+        click.echo(f"kescl: error: {len(report.failed)} material(s) failed to bake (listed above); "
+                   "the others are in the baked layer.", err=True)
+        sys.exit(1)

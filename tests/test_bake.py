@@ -113,3 +113,167 @@ def test_cli_bake_reports_and_refuses(scene, tmp_path):
     gone = CliRunner().invoke(main, ["bake", str(scene)])
     assert gone.exit_code == 1 and "kes-satin.json@: no such model file" in gone.output
     assert "Traceback" not in gone.output
+
+
+# --- scenes built here, one per rule ---------------------------------------------------
+
+from pxr import Sdf, UsdGeom  # noqa: E402
+
+FAST = {"bakeTables": "aniso", "bakeAnisoShape": "4,8,4,8"}
+
+
+def kescl_material(stage, path, model="./ggx-aniso.json", **inputs):
+    material = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/KesclFabric")
+    shader.SetShaderId("kescl_fabric")
+    shader.CreateInput("modelFile", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(model))
+    for name, value in {**FAST, **inputs}.items():
+        shader.CreateInput(name, Sdf.ValueTypeNames.String).Set(value)
+    material.CreateSurfaceOutput("kescl").ConnectToSource(shader.CreateOutput("surface", Sdf.ValueTypeNames.Token))
+    return material
+
+
+def preview_material(stage, path):
+    material = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/Preview")
+    shader.SetShaderId("UsdPreviewSurface")
+    material.CreateSurfaceOutput().ConnectToSource(shader.CreateOutput("surface", Sdf.ValueTypeNames.Token))
+    return material
+
+
+def mesh(stage, path, material=None, purpose="", render_purpose=None):
+    m = UsdGeom.Mesh.Define(stage, path)
+    m.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (1, 1, 0)])
+    m.CreateFaceVertexCountsAttr([3])
+    m.CreateFaceVertexIndicesAttr([0, 1, 2])
+    if render_purpose:
+        m.CreatePurposeAttr(render_purpose)
+    if material is not None:
+        UsdShade.MaterialBindingAPI.Apply(m.GetPrim()).Bind(material, materialPurpose=purpose)
+    return m
+
+
+def new_scene(folder: Path, name="scene.usda"):
+    shutil.copy(EXAMPLES / "ggx-aniso.json", folder / "ggx-aniso.json")
+    stage = Usd.Stage.CreateNew(str(folder / name))
+    stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, "/World").GetPrim())
+    return stage
+
+
+def test_material_purpose_follows_compute_bound_material(tmp_path):
+    stage = new_scene(tmp_path)
+    full, preview, anyp = (kescl_material(stage, f"/World/Looks/{n}") for n in ("Full", "Preview", "Any"))
+    mesh(stage, "/World/A", full, UsdShade.Tokens.full)
+    mesh(stage, "/World/B", preview, UsdShade.Tokens.preview)
+    mesh(stage, "/World/C", anyp)
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert {m for m, _ in report.made} == {"/World/Looks/Full", "/World/Looks/Any"}
+    assert "not bound to any geometry for material purpose full" in dict(report.skipped)["/World/Looks/Preview"]
+    again = bake(tmp_path / "scene.usda", purpose="preview")
+    assert [m for m, _ in again.made] == ["/World/Looks/Preview"] and again.up_to_date == ["/World/Looks/Any"]
+    assert "/World/Looks/Full" in dict(again.skipped)
+
+
+def test_guide_and_proxy_geometry_do_not_count_unless_asked(tmp_path):
+    stage = new_scene(tmp_path)
+    mesh(stage, "/World/Render", kescl_material(stage, "/World/Looks/Render"), render_purpose="render")
+    mesh(stage, "/World/Guide", kescl_material(stage, "/World/Looks/Guide"), render_purpose="guide")
+    proxy = kescl_material(stage, "/World/Looks/Proxy")
+    UsdGeom.Xform.Define(stage, "/World/ProxyGroup").CreatePurposeAttr("proxy")   # inherited purpose
+    mesh(stage, "/World/ProxyGroup/Mesh", proxy)
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Looks/Render"]
+    skipped = dict(report.skipped)
+    assert "bound only to purpose guide (/World/Guide)" in skipped["/World/Looks/Guide"]
+    assert "purpose proxy (/World/ProxyGroup/Mesh)" in skipped["/World/Looks/Proxy"]
+    asked = bake(tmp_path / "scene.usda", include_purposes=("guide",))
+    assert [m for m, _ in asked.made] == ["/World/Looks/Guide"]
+
+
+def write_chair_asset(folder: Path):
+    """An asset whose kescl material lives inside it (relative model path, as assets ship)."""
+    (folder / "assets").mkdir()
+    shutil.copy(EXAMPLES / "ggx-aniso.json", folder / "assets" / "chair-fabric.json")
+    asset = Usd.Stage.CreateNew(str(folder / "assets" / "chair.usda"))
+    root = UsdGeom.Xform.Define(asset, "/Chair")
+    asset.SetDefaultPrim(root.GetPrim())
+    mesh(asset, "/Chair/Geom/Seat", kescl_material(asset, "/Chair/Looks/Upholstery", "./chair-fabric.json"))
+    asset.Save()
+
+
+def test_instanced_material_is_baked_once_and_reaches_every_instance(tmp_path):
+    write_chair_asset(tmp_path)
+    stage = new_scene(tmp_path)
+    for k in (1, 2, 3):
+        chair = stage.DefinePrim(f"/World/Chair_{k}")
+        chair.GetReferences().AddReference("./assets/chair.usda")
+        chair.SetInstanceable(True)
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Chair_1/Looks/Upholstery"]
+    assert report.instanced["/World/Chair_1/Looks/Upholstery"] == [f"/World/Chair_{k}" for k in (1, 2, 3)]
+    assert "instanced: baked once for 3 instances" in "\n".join(report.lines())
+    baked = Usd.Stage.Open(str(report.layer))
+    assert len(baked.GetPrototypes()) == 1                      # still one shared prototype
+    for k in (1, 2, 3):
+        std = baked.GetPrimAtPath(f"/World/Chair_{k}/Looks/Upholstery/StandardSurface")
+        assert std and UsdShade.Shader(std).GetShaderId() == "ND_standard_surface_surfaceshader"
+        kes = UsdShade.Shader(baked.GetPrimAtPath(f"/World/Chair_{k}/Looks/Upholstery/KesclFabric"))
+        assert Path(kes.GetInput("anisoTable").Get().resolvedPath).exists()
+    out = tmp_path / "scene.kescl"
+    stamp = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    again = bake(tmp_path / "scene.usda")
+    assert again.made == [] and again.up_to_date == ["/World/Chair_1/Looks/Upholstery"]
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == stamp
+
+
+def test_collection_bindings_count(tmp_path):
+    stage = new_scene(tmp_path)
+    material = kescl_material(stage, "/World/Looks/Sofa")
+    mesh(stage, "/World/Set/Sofa")
+    mesh(stage, "/World/Set/Lamp")
+    group = stage.GetPrimAtPath("/World/Set")
+    coll = Usd.CollectionAPI.Apply(group, "fabrics")
+    coll.CreateIncludesRel().AddTarget("/World/Set/Sofa")
+    UsdShade.MaterialBindingAPI.Apply(group).Bind(coll, material, bindingName="fabrics")
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Looks/Sofa"]
+
+
+def test_variants_bake_the_current_selection(tmp_path):
+    stage = new_scene(tmp_path)
+    red, blue = kescl_material(stage, "/World/Looks/Red"), kescl_material(stage, "/World/Looks/Blue")
+    cushion = UsdGeom.Mesh.Define(stage, "/World/Cushion").GetPrim()
+    vset = cushion.GetVariantSets().AddVariantSet("look")
+    for name, material in (("red", red), ("blue", blue)):
+        vset.AddVariant(name)
+        vset.SetVariantSelection(name)
+        with vset.GetVariantEditContext():
+            UsdShade.MaterialBindingAPI.Apply(cushion).Bind(material)
+    vset.SetVariantSelection("blue")
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Looks/Blue"]
+    assert "not bound" in dict(report.skipped)["/World/Looks/Red"]
+    vset.SetVariantSelection("red")
+    stage.Save()
+    assert [m for m, _ in bake(tmp_path / "scene.usda").made] == ["/World/Looks/Red"]
+
+
+def test_folder_names_never_collide(tmp_path):
+    stage = new_scene(tmp_path)
+    mesh(stage, "/World/A", kescl_material(stage, "/World/Looks/x_Satin"))
+    mesh(stage, "/World/B", kescl_material(stage, "/World/Looks_x/Satin"))
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    folders = report.folders
+    assert folders["/World/Looks/x_Satin"] != folders["/World/Looks_x/Satin"]
+    assert "[folder World.Looks.x_Satin]" in "\n".join(report.lines())
+    again = bake(tmp_path / "scene.usda")
+    assert again.made == [] and len(again.up_to_date) == 2
+    from kescl.bake import FOLDER_NAME_MAX, folder_name
+    deep = "/" + "/".join(["Scope"] * 40) + "/Mat"
+    assert len(folder_name(deep)) <= FOLDER_NAME_MAX and folder_name(deep) != folder_name(deep + "2")

@@ -277,3 +277,199 @@ def test_folder_names_never_collide(tmp_path):
     from kescl.bake import FOLDER_NAME_MAX, folder_name
     deep = "/" + "/".join(["Scope"] * 40) + "/Mat"
     assert len(folder_name(deep)) <= FOLDER_NAME_MAX and folder_name(deep) != folder_name(deep + "2")
+
+
+# --- bad scenes: one sentence, a non-zero exit, nothing half-made -------------------------
+
+def run_bake(*args):
+    result = CliRunner().invoke(main, ["bake", *map(str, args)])
+    assert "Traceback" not in result.output, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    return result
+
+
+@pytest.mark.parametrize("content", [b"", b"#usda 1.0\n(\n  garbage", b"\x00\x01\x02 not a layer"])
+def test_unreadable_scene_is_one_sentence(tmp_path, content):
+    scene = tmp_path / "scene.usda"
+    scene.write_bytes(content)
+    result = run_bake(scene)
+    assert result.exit_code == 1
+    assert "scene.usda: USD cannot read this file as a scene" in result.output
+    assert not (tmp_path / "scene.baked.usda").exists() and not (tmp_path / "scene.kescl").exists()
+
+
+def one_material_scene(tmp_path, **inputs):
+    stage = new_scene(tmp_path)
+    material = kescl_material(stage, "/World/Looks/Fabric", **inputs)
+    mesh(stage, "/World/Drape", material)
+    return stage
+
+
+def test_mistyped_model_file_is_one_sentence(tmp_path):
+    stage = one_material_scene(tmp_path)
+    shader = stage.GetPrimAtPath("/World/Looks/Fabric/KesclFabric")
+    shader.RemoveProperty("inputs:modelFile")
+    shader.CreateAttribute("inputs:modelFile", Sdf.ValueTypeNames.String).Set("./ggx-aniso.json")
+    stage.Save()
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1
+    assert "inputs:modelFile is a string, not an asset" in result.output
+
+
+def test_out_folder_that_is_a_file_is_one_sentence(tmp_path):
+    one_material_scene(tmp_path).Save()
+    (tmp_path / "scene.kescl").write_text("not a folder")
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1 and "scene.kescl: exists and is not a folder" in result.output
+    assert (tmp_path / "scene.kescl").read_text() == "not a folder"
+
+
+def test_device_files_are_never_read(tmp_path):
+    one_material_scene(tmp_path).Save()
+    stage = Usd.Stage.Open(str(tmp_path / "scene.usda"))
+    stage.GetPrimAtPath("/World/Looks/Fabric/KesclFabric").GetAttribute("inputs:modelFile").Set(
+        Sdf.AssetPath("/dev/zero"))
+    stage.Save()
+    for extra in ((), ("--allow-outside",)):
+        result = run_bake(tmp_path / "scene.usda", *extra)
+        assert result.exit_code == 1 and "is not a regular file" in result.output, result.output
+
+
+def test_model_paths_stay_in_the_scene_tree_unless_allowed(tmp_path):
+    inside = tmp_path / "project"
+    inside.mkdir()
+    shutil.copy(EXAMPLES / "ggx-aniso.json", tmp_path / "outside.json")
+    stage = one_material_scene(inside, model="../outside.json")
+    stage.Save()
+    refused = run_bake(inside / "scene.usda")
+    assert refused.exit_code == 1 and "outside the scene's folder" in refused.output
+    assert "--allow-outside" in refused.output
+    allowed = run_bake(inside / "scene.usda", "--allow-outside")
+    assert allowed.exit_code == 0 and "made /World/Looks/Fabric" in allowed.output
+
+
+@pytest.mark.parametrize("shape, message", [
+    ("90,1000000,90,180", "asks for 1,458,000,000,000 cells, more than a bake makes"),
+    ("4,8,0,8", "needs at least 2 cells per axis"),
+    ("4,8,8", "takes 4 integers"),
+])
+def test_table_shapes_from_the_scene_are_bounded(tmp_path, shape, message):
+    one_material_scene(tmp_path, bakeAnisoShape=shape).Save()
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1 and message in result.output, result.output
+    assert not any((tmp_path / "scene.kescl").rglob("*.bsdf"))
+
+
+def test_one_failing_material_does_not_stop_the_others(tmp_path):
+    stage = new_scene(tmp_path)
+    mesh(stage, "/World/A", kescl_material(stage, "/World/Looks/Good"))
+    mesh(stage, "/World/B", kescl_material(stage, "/World/Looks/Bad", bakeTables="merl,bogus"))
+    stage.Save()
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1
+    assert "made /World/Looks/Good" in result.output
+    assert "failed /World/Looks/Bad: /World/Looks/Bad/KesclFabric: inputs:bakeTables names unknown" in result.output
+    baked = Usd.Stage.Open(str(tmp_path / "scene.baked.usda"))
+    assert baked.GetPrimAtPath("/World/Looks/Good/StandardSurface")
+    assert not baked.GetPrimAtPath("/World/Looks/Bad/StandardSurface")
+
+
+# --- a scene shaped like a real asset scene ---------------------------------------------
+
+BLOCKS = ("dirt", "grass", "gold", "iron", "diamond", "quartz", "prismarine", "piston", "rail", "lava",
+          "glass", "fern", "sunflower", "pillar", "powered_rail", "rail_corner")
+
+
+@pytest.fixture
+def asset_scene(tmp_path):
+    """Dozens of meshes and materials in nested scopes, a referenced sub-asset used as three
+    instances, a plain reference, subsets, purposes (render/proxy pair, guide) and the other
+    reasons a material is not baked. Returns (scene path, the materials bake must make)."""
+    write_chair_asset(tmp_path)
+    curtain = Usd.Stage.CreateNew(str(tmp_path / "assets" / "curtain.usda"))
+    curtain.SetDefaultPrim(UsdGeom.Xform.Define(curtain, "/Curtain").GetPrim())
+    shutil.copy(EXAMPLES / "ggx-aniso.json", tmp_path / "assets" / "velvet.json")
+    mesh(curtain, "/Curtain/Geom/Panel", kescl_material(curtain, "/Curtain/Looks/Velvet", "./velvet.json"))
+    curtain.Save()
+
+    stage = new_scene(tmp_path, "McScene.usda")
+    root = UsdGeom.Xform.Define(stage, "/McScene").GetPrim()
+    Usd.ModelAPI(root).SetKind("assembly")
+    stage.SetDefaultPrim(root)
+    looks = {b: preview_material(stage, f"/McScene/Looks/Blocks/{b}") for b in BLOCKS}
+    for k, b in enumerate(BLOCKS):                                # 16 block meshes in 4 nested groups
+        mesh(stage, f"/McScene/Geom/Terrain/Group_{k % 4}/Block_{k}", looks[b])
+    fabrics = {n: kescl_material(stage, f"/McScene/Looks/Fabrics/{n}")
+               for n in ("Banner", "Carpet", "Flag", "Tent", "Spare", "Hidden", "Sketch")}
+    mesh(stage, "/McScene/Geom/Props/Banner", fabrics["Banner"])
+    carpet = mesh(stage, "/McScene/Geom/Props/Carpet")
+    for half, material in (("edge", looks["gold"]), ("field", fabrics["Carpet"])):   # subset bindings
+        subset = UsdGeom.Subset.Define(stage, f"/McScene/Geom/Props/Carpet/{half}")
+        subset.CreateElementTypeAttr("face")
+        subset.CreateIndicesAttr([0])
+        subset.CreateFamilyNameAttr("materialBind")
+        UsdShade.MaterialBindingAPI.Apply(subset.GetPrim()).Bind(material)
+    mesh(stage, "/McScene/Geom/Props/Flag", fabrics["Flag"], UsdShade.Tokens.full)
+    tent = UsdGeom.Xform.Define(stage, "/McScene/Geom/Props/Tent")
+    mesh(stage, "/McScene/Geom/Props/Tent/render", fabrics["Tent"], render_purpose="render")
+    mesh(stage, "/McScene/Geom/Props/Tent/proxy", looks["dirt"], render_purpose="proxy")
+    mesh(stage, "/McScene/Geom/Props/Hidden", fabrics["Hidden"]).MakeInvisible()
+    mesh(stage, "/McScene/Geom/Guides/Sketch", fabrics["Sketch"], render_purpose="guide")
+    assert tent
+    for k in (1, 2, 3):
+        chair = stage.DefinePrim(f"/McScene/Geom/Furniture/Chair_{k}")
+        chair.GetReferences().AddReference("./assets/chair.usda")
+        chair.SetInstanceable(True)
+    stage.DefinePrim("/McScene/Geom/Furniture/Curtain").GetReferences().AddReference("./assets/curtain.usda")
+    stage.Save()
+    expected = {"/McScene/Looks/Fabrics/Banner", "/McScene/Looks/Fabrics/Carpet", "/McScene/Looks/Fabrics/Flag",
+                "/McScene/Looks/Fabrics/Tent", "/McScene/Geom/Furniture/Chair_1/Looks/Upholstery",
+                "/McScene/Geom/Furniture/Curtain/Looks/Velvet"}
+    return tmp_path / "McScene.usda", expected
+
+
+def test_asset_scene_every_material_baked_or_listed(asset_scene):
+    scene, expected = asset_scene
+    stage = Usd.Stage.Open(str(scene))
+    meshes = [p for p in Usd.PrimRange(stage.GetPseudoRoot(), Usd.TraverseInstanceProxies())
+              if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) >= 24
+    report = bake(scene, scheduler=None, workers=2)
+    assert report.failed == []
+    assert {m for m, _ in report.made} == expected
+    listed = [m for m, _ in report.made] + report.up_to_date + [p for p, _ in report.skipped]
+    assert len(listed) == len(set(listed)) == len(BLOCKS) + 7 + 2   # every material exactly once
+    skipped = dict(report.skipped)
+    assert "invisible" in skipped["/McScene/Looks/Fabrics/Hidden"]
+    assert "purpose guide" in skipped["/McScene/Looks/Fabrics/Sketch"]
+    assert "not bound" in skipped["/McScene/Looks/Fabrics/Spare"]
+    assert "not a kescl material" in skipped["/McScene/Looks/Blocks/gold"]
+    assert len(report.instanced["/McScene/Geom/Furniture/Chair_1/Looks/Upholstery"]) == 3
+    again = bake(scene)
+    assert again.made == [] and set(again.up_to_date) == expected
+
+
+def test_bake_on_a_dask_scheduler_reports_the_broken_material_and_completes_the_rest(tmp_path):
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    stage = new_scene(tmp_path)
+    (tmp_path / "broken.json").write_text('{"model": "no-such-model", "params": {}}')
+    names = [f"Fabric_{k}" for k in range(6)]
+    for k, name in enumerate(names):
+        mesh(stage, f"/World/Geom/M{k}", kescl_material(stage, f"/World/Looks/{name}"))
+    mesh(stage, "/World/Geom/Broken", kescl_material(stage, "/World/Looks/Broken", "./broken.json"))
+    stage.Save()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster:
+        result = run_bake(tmp_path / "scene.usda", "--scheduler", cluster.scheduler_address)
+        assert result.exit_code == 1
+        for name in names:
+            assert f"made /World/Looks/{name}" in result.output
+        assert "failed /World/Looks/Broken:" in result.output and "no-such-model" in result.output
+        assert "1 material(s) failed to bake" in result.output
+        again = run_bake(tmp_path / "scene.usda", "--scheduler", cluster.scheduler_address)
+    assert "0 made, 6 up to date, 1 failed" in again.output
+    baked = Usd.Stage.Open(str(tmp_path / "scene.baked.usda"))
+    assert all(baked.GetPrimAtPath(f"/World/Looks/{n}/StandardSurface") for n in names)

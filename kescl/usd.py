@@ -356,44 +356,39 @@ def _set(shader, name: str, sdf_type, value):
     shader.CreateInput(name, sdf_type).Set(value)
 
 
-def shader_definition_layer():
-    """An Sdf layer defining kescl's shader node (its fixed inputs), for Sdr registration.
+def plugin_path() -> Path:
+    """The folder of kescl's USD plugin: plugInfo.json and the shader definition kescl_fabric.usda."""
+    return Path(__file__).resolve().parent / "usdplugin"
 
-    Model parameters ride along as extra ``param:*`` inputs that vary by model.
+
+def plugin_environment() -> dict:
+    """The settings that let any USD process find kescl's shader definition.
+
+    PXR_PLUGINPATH_NAME registers the plugin (Plug finds "kescl" and its
+    resources); Sdr's filesystem discovery reads the definition from
+    PXR_SDR_FS_PLUGIN_SEARCH_PATHS for the extensions in PXR_SDR_FS_PLUGIN_ALLOWED_EXTS
+    (usd-core has no discovery that a plugin can extend without compiled code).
     """
-    from pxr import Sdf, Usd, UsdShade
+    folder = str(plugin_path())
+    return {"PXR_PLUGINPATH_NAME": folder, "PXR_SDR_FS_PLUGIN_SEARCH_PATHS": folder,
+            "PXR_SDR_FS_PLUGIN_ALLOWED_EXTS": "usda"}
 
-    stage = Usd.Stage.CreateInMemory()
-    shader = UsdShade.Shader.Define(stage, f"/{KESCL_SHADER_ID}")
-    shader.SetShaderId(KESCL_SHADER_ID)
-    prim = shader.GetPrim()
-    prim.SetDocumentation("kescl woven-fabric BRDF: model parameters and tables (formats/usd-material.md)")
-    # Sdr resolves the implementation asset when it registers the node: point it
-    # at this module, which is what implements the shader's data (a renderer
-    # plugin registers its own definition with its own implementation).
-    shader.SetSourceAsset(Sdf.AssetPath(str(Path(__file__).resolve())), "kescl")
-    out = shader.CreateOutput("surface", Sdf.ValueTypeNames.Token)
-    out.SetSdrMetadataByKey("renderType", "terminal surface")
-    shader.CreateInput("model", Sdf.ValueTypeNames.String).Set("")
-    shader.CreateInput("modelFile", Sdf.ValueTypeNames.Asset)
-    shader.CreateInput("diffuseTint", Sdf.ValueTypeNames.Color3f).Set((1.0, 1.0, 1.0))
-    shader.CreateInput("useTint", Sdf.ValueTypeNames.Bool).Set(False)
-    for name in TABLE_INPUTS.values():
-        shader.CreateInput(name, Sdf.ValueTypeNames.Asset)
-    # what `kescl bake` makes for this material (formats/usd-material.md)
-    shader.CreateInput("bakeTables", Sdf.ValueTypeNames.String).Set(",".join(DEFAULT_BAKE_TABLES))
-    shader.CreateInput("bakeAnisoShape", Sdf.ValueTypeNames.String).Set("")
-    return stage
+
+def shader_definition_layer():
+    """The stage of kescl's shader definition (the shipped kescl_fabric.usda)."""
+    from pxr import Usd
+
+    return Usd.Stage.Open(str(plugin_path() / f"{KESCL_SHADER_ID}.usda"))
 
 
 _REGISTERED = []
 
 
 def register_shader_definitions() -> None:
-    """Make kescl's shader known to Sdr in this process (validators, renderer plugins)."""
+    """Make kescl's shader known to Sdr in this process (when the environment has not already)."""
     from pxr import Sdr, UsdShade
 
-    if _REGISTERED:
+    if _REGISTERED or Sdr.Registry().GetShaderNodeByIdentifier(KESCL_SHADER_ID):
         return
     stage = shader_definition_layer()
     shader = UsdShade.Shader(stage.GetPrimAtPath(f"/{KESCL_SHADER_ID}"))

@@ -1,10 +1,16 @@
-"""USD material export: the layer passes UsdUtils.ComplianceChecker (with MaterialX's own
-node definitions registered, so shader input types are really checked), opens with
-Usd.Stage.Open, moves with its tables, and its analytic parameters come from a fit."""
+"""USD material export: the layer passes the checker of the installed usd-core (UsdValidation,
+or UsdUtils.ComplianceChecker where it exists), run in a fresh process that knows kescl's
+shader only through the plugin folder and MaterialX's surfaces through MaterialX's own
+definitions (so input types are really checked); it opens, moves with its tables, and its
+analytic parameters come from a fit."""
 
+import json
 import math
+import os
 import shutil
-import warnings
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,61 +21,39 @@ from kescl.errors import KesclError
 from kescl.models import model_from_dict
 from kescl.presets import example_model
 from kescl.usd import (export_material, fit_ggx, fit_metrics, fit_surface, open_pbr_roughness,
-                       register_shader_definitions,
+                       plugin_environment,
                        standard_surface_roughness, write_tables)
 
 pxr = pytest.importorskip("pxr")
-from pxr import Sdf, Sdr, Usd, UsdShade, UsdUtils  # noqa: E402
+from pxr import Sdf, Usd, UsdShade, UsdUtils  # noqa: E402
 
 mx = pytest.importorskip("MaterialX", reason="the test extra installs MaterialX")
 
-MTLX_TO_SDF = {"float": Sdf.ValueTypeNames.Float, "color3": Sdf.ValueTypeNames.Color3f,
-               "color4": Sdf.ValueTypeNames.Color4f, "integer": Sdf.ValueTypeNames.Int,
-               "boolean": Sdf.ValueTypeNames.Bool, "string": Sdf.ValueTypeNames.String,
-               "filename": Sdf.ValueTypeNames.Asset, "vector2": Sdf.ValueTypeNames.Float2,
-               "vector3": Sdf.ValueTypeNames.Float3, "vector4": Sdf.ValueTypeNames.Float4}
-MTLX_NODES = ("ND_standard_surface_surfaceshader", "ND_open_pbr_surface_surfaceshader")
-_KEEP = []
+VALIDATE = Path(__file__).parent / "usd_validate.py"
 
 
-def register_materialx_nodes():
-    """Sdr definitions of the MaterialX surfaces, from MaterialX's own library.
+def plugin_env(with_plugin=True):
+    """A clean environment for a USD process that knows kescl only through its plugin folder."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PXR_", "PYTHONPATH"))}
+    if with_plugin:
+        env.update(plugin_environment())
+    return env
 
-    usd-core is built without MaterialX, so its Sdr does not know ND_* nodes and
-    the checker's type-conformance rule would have nothing to check against.
-    """
-    if _KEEP:
-        return
-    doc = mx.createDocument()
-    mx.loadLibraries(mx.getDefaultDataLibraryFolders(), mx.getDefaultDataSearchPath(), doc)
-    stage = Usd.Stage.CreateInMemory()
-    for name in MTLX_NODES:
-        nodedef = doc.getNodeDef(name)
-        shader = UsdShade.Shader.Define(stage, f"/{name}")
-        shader.SetShaderId(name)
-        shader.SetSourceAsset(Sdf.AssetPath(nodedef.getSourceUri()), "mtlx")
-        for inp in nodedef.getActiveInputs():
-            if inp.getType() in MTLX_TO_SDF:
-                shader.CreateInput(inp.getName(), MTLX_TO_SDF[inp.getType()])
-        out = shader.CreateOutput("out", Sdf.ValueTypeNames.Token)
-        out.SetSdrMetadataByKey("renderType", "terminal surface")
-        for result in UsdShade.ShaderDefUtils.GetDiscoveryResults(shader, stage.GetRootLayer().identifier):
-            Sdr.Registry().AddDiscoveryResult(result)
-    _KEEP.append(stage)
-    register_shader_definitions()
-    for name in MTLX_NODES + ("kescl_fabric",):
-        assert Sdr.Registry().GetShaderNodeByIdentifier(name), name
+
+def validate(*paths, with_plugin=True):
+    """Run usd-core's checker on ``paths`` in a fresh process that does not import kescl."""
+    proc = subprocess.run([sys.executable, str(VALIDATE), *map(str, paths)], env=plugin_env(with_plugin),
+                          capture_output=True, text=True, timeout=300, cwd=str(Path(paths[0]).parent))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["kescl_imported"] is False
+    return report
 
 
 def compliance(path):
-    if not hasattr(UsdUtils, "ComplianceChecker"):
-        pytest.skip("this usd-core has no UsdUtils.ComplianceChecker (the test extra pins < 26.8)")
-    register_materialx_nodes()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        checker = UsdUtils.ComplianceChecker()
-        checker.CheckCompliance(str(path))
-    return checker.GetErrors(), checker.GetFailedChecks(), checker.GetWarnings()
+    report = validate(path)
+    assert report["kescl_fabric_found"]
+    return report["errors"]
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +69,35 @@ def exported(tmp_path_factory):
     return out, path
 
 
-def test_layer_passes_the_compliance_checker(exported):
+def test_layer_passes_the_checker_of_the_installed_usd_core(exported):
     _, path = exported
-    errors, failed, warns = compliance(path)
-    assert errors == [] and failed == [] and warns == []
+    report = validate(path)
+    expected = "UsdUtils.ComplianceChecker" if hasattr(UsdUtils, "ComplianceChecker") else "UsdValidation"
+    assert report["checker"] == expected
+    assert report["errors"] == []
+
+
+def test_a_fresh_process_finds_kescl_fabric_through_the_plugin_folder(exported):
+    """Without the plugin settings the checker rejects the kescl shader: the settings are what works."""
+    _, path = exported
+    bare = validate(path, with_plugin=False)
+    assert not bare["kescl_fabric_found"]
+    assert any("kescl_fabric" in e for e in bare["errors"]), bare
+    probe = ("from pxr import Sdr, Plug; import sys; n = Sdr.Registry().GetShaderNodeByIdentifier('kescl_fabric'); "
+             "print(bool(n), sorted(n.GetShaderInputNames()) if n else [], "
+             "bool(Plug.Registry().GetPluginWithName('kescl')), 'kescl' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", probe], env=plugin_env(), capture_output=True, text=True,
+                         timeout=120, cwd=str(path.parent)).stdout.strip().splitlines()[-1]
+    assert out.startswith("True [") and "'modelFile'" in out and out.endswith("True False")
+
+
+def test_usd_plugin_path_command_prints_the_folder():
+    result = CliRunner().invoke(main, ["usd-plugin-path"])
+    folder = Path(result.output.strip())
+    assert result.exit_code == 0 and (folder / "plugInfo.json").exists() and (folder / "kescl_fabric.usda").exists()
+    env = CliRunner().invoke(main, ["usd-plugin-path", "--env"]).output
+    for name in plugin_environment():
+        assert f"export {name}=" in env
 
 
 def test_the_checker_does_check_input_types(exported, tmp_path):
@@ -102,8 +111,8 @@ def test_the_checker_does_check_input_types(exported, tmp_path):
     stage.GetRootLayer().Export(str(bad))
     for name in ("tables",):
         shutil.copytree(path.parent / name, tmp_path / name, dirs_exist_ok=True)
-    _, failed, _ = compliance(bad)
-    assert any("specular_roughness" in f and "Incorrect type" in f for f in failed), failed
+    errors = compliance(bad)
+    assert any("specular_roughness" in f and "Incorrect type" in f for f in errors), errors
 
 
 def test_layer_content(exported):
@@ -145,8 +154,7 @@ def test_package_moves(exported, tmp_path):
     out, _ = exported
     moved = tmp_path / "moved"
     shutil.copytree(out, moved)
-    errors, failed, _ = compliance(moved / "fabric.usda")  # MissingReferenceChecker resolves assets
-    assert errors == [] and failed == []
+    assert compliance(moved / "fabric.usda") == []  # the missing-reference check resolves assets
     stage = Usd.Stage.Open(str(moved / "fabric.usda"))
     kes = next(UsdShade.Shader(p) for p in stage.Traverse() if p.GetName() == "KesclFabric")
     assert kes.GetInput("exrTable").Get().resolvedPath.startswith(str(moved))
@@ -226,8 +234,7 @@ def test_cli_export_usd(tmp_path):
                                        "--tint", "0.6", "0.05", "0.05"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "out" / "f.bsdf").exists()
-    errors, failed, _ = compliance(tmp_path / "out" / "f.usda")
-    assert errors == [] and failed == []
+    assert compliance(tmp_path / "out" / "f.usda") == []
     bad = CliRunner().invoke(main, ["export-usd", str(model), "-o", str(tmp_path / "g.usda"),
                                     "--tables", "none", "--tint", "2", "0", "0"])
     assert bad.exit_code == 1 and "--tint takes three numbers in [0, 1]" in bad.output

@@ -87,3 +87,23 @@ def bake(scene, out_dir, purpose, include_purposes, allow_outside, scheduler, wo
         click.echo(f"kescl: error: {len(report.failed)} material(s) failed to bake (listed above); "
                    "the others are in the baked layer.", err=True)
         sys.exit(1)
+
+
+@main.command("usd-plugin-path")
+@click.option("--env", "as_env", is_flag=True,
+              help="Print the environment settings (sh syntax) that make any USD process find the shader.")
+def usd_plugin_path(as_env):
+    """Print the folder of kescl's USD plugin (plugInfo.json + the kescl_fabric shader definition).
+
+    Point PXR_PLUGINPATH_NAME and Sdr's filesystem discovery at it
+    (formats/usd-material.md) and validators and renderer plugins find kescl_fabric
+    without importing kescl.
+    """
+    from kescl.usd import plugin_environment, plugin_path
+
+    if not as_env:
+        click.echo(str(plugin_path()))
+        return
+    for name, value in plugin_environment().items():
+        extra = f"${{{name}:+:${name}}}"   # keep what was there (all three are ':'-separated)
+        click.echo(f"export {name}=\"{value}{extra}\"")

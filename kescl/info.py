@@ -102,6 +102,12 @@ def describe_capture(path: Path) -> str:
     return describe(path)
 
 
+def describe_usd(path: Path) -> str:
+    from kescl.usd import describe_layer
+
+    return describe_layer(path)
+
+
 # suffix -> describer; later formats register here.
 DESCRIBERS: dict[str, Callable[[Path], str]] = {
     ".json": describe_model,
@@ -110,6 +116,9 @@ DESCRIBERS: dict[str, Callable[[Path], str]] = {
     ".bsdf": describe_aniso,
     ".aniso": describe_aniso,
     ".exr": describe_exr,
+    ".usda": describe_usd,
+    ".usdc": describe_usd,
+    ".usd": describe_usd,
 }
 
 

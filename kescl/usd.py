@@ -649,3 +649,58 @@ def write_tables(model: Model, out_dir: str | os.PathLike, stem: str, kinds=("me
         tabulate_model(model, paths["exr-aniso"], "exr-aniso", shape=aniso_shape,
                        show_progress=show_progress)
     return paths
+
+
+# --- reading a layer back (kescl info) ---------------------------------------------------
+
+def describe_layer(path: Path) -> str:
+    """`kescl info` of a USD layer: its kescl materials, their shaders, tables and stand-in error."""
+    from pxr import Usd, UsdShade
+
+    from kescl.bake import open_scene
+
+    stage = open_scene(Path(path))
+    root = stage.GetRootLayer()
+    kescl_data = dict(root.customLayerData.get("kescl", {}) or {})
+    lines = [f"{path}: USD layer" + (f" ({root.documentation.splitlines()[0]})" if root.documentation else "")]
+    found = 0
+    for prim in Usd.PrimRange(stage.GetPseudoRoot(), Usd.TraverseInstanceProxies()):
+        if not prim.IsA(UsdShade.Material):
+            continue
+        shaders = {}
+        for p in Usd.PrimRange(prim, Usd.TraverseInstanceProxies()):
+            if p.IsA(UsdShade.Shader):
+                shaders[p.GetName()] = str(UsdShade.Shader(p).GetShaderId() or "")
+        kes = next((UsdShade.Shader(p) for p in Usd.PrimRange(prim, Usd.TraverseInstanceProxies())
+                    if p.IsA(UsdShade.Shader) and UsdShade.Shader(p).GetShaderId() == KESCL_SHADER_ID), None)
+        if kes is None:
+            continue
+        found += 1
+        model = kes.GetInput("model")
+        model = (model.Get() if model else None) or prim.GetCustomDataByKey("kescl:model")
+        lines.append(f"  material {prim.GetPath()}: kescl fabric, "
+                     + (f"model '{model}'" if model else "model named by its model file"))
+        lines.append("    shaders: " + ", ".join(f"{n} ({i})" for n, i in sorted(shaders.items())))
+        for name in ("modelFile", *TABLE_INPUTS.values()):
+            inp = kes.GetInput(name)
+            v = inp.Get() if inp else None
+            if v is not None and getattr(v, "path", ""):
+                state = "found" if v.resolvedPath else "MISSING"
+                lines.append(f"    {name}: {v.path} ({state})")
+        fit = prim.GetCustomDataByKey("kescl:surfaceFit")
+        if isinstance(fit, dict) and "median_rel_error" in fit:
+            lines.append(f"    stand-in ({fit.get('network', 'standard_surface')}; lobes {fit.get('lobes', '?')}; "
+                         f"eta {fit.get('eta', float('nan')):.3f}): median relative error "
+                         f"{fit['median_rel_error']:.1%}, p90 {fit['p90_rel_error']:.1%}, "
+                         f"RMS {fit['rms_decades']:.3f} decades")
+            if fit.get("warning"):
+                lines.append(f"    warning: {fit['warning']}")
+        elif isinstance(fit, dict):
+            lines.append("    stand-in: fitted by an older kescl (no error metrics recorded)")
+        else:
+            lines.append("    stand-in: not yet fitted (run kescl bake)")
+    if not found:
+        lines.append("  no kescl material (no kescl_fabric shader)")
+    if kescl_data.get("standIns"):
+        lines.append(f"  stand-in records in the layer's customLayerData: {len(kescl_data['standIns'])}")
+    return "\n".join(lines)

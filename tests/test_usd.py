@@ -244,3 +244,19 @@ def test_cli_export_usd(tmp_path):
 def test_missing_table_is_refused(tmp_path):
     with pytest.raises(KesclError, match="no such table file"):
         export_material(example_model("ggx-aniso"), tmp_path / "x.usda", {"exr": tmp_path / "none.exr"})
+
+
+def test_info_describes_a_kescl_layer(exported, tmp_path):
+    _, path = exported
+    result = CliRunner().invoke(main, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    out = result.output
+    assert "material /Satin/Materials/Satin: kescl fabric, model 'kes'" in out
+    assert "StandardSurface (ND_standard_surface_surfaceshader)" in out and "KesclFabric (kescl_fabric)" in out
+    assert "exrTable: ./tables/satin.exr (found)" in out and "anisoTable: ./tables/satin.bsdf (found)" in out
+    assert "median relative error" in out and "decades" in out
+    bad = tmp_path / "bad.usda"
+    bad.write_text("#usda 1.0\n(\n garbage")
+    refused = CliRunner().invoke(main, ["info", str(bad)])
+    assert refused.exit_code == 1 and "bad.usda: USD cannot read this file as a scene" in refused.output
+    assert "Traceback" not in refused.output

@@ -149,6 +149,47 @@ def _renders(model, size: int) -> list[tuple[str, str]]:
     return out
 
 
+def stand_in_comparison(model, size: int = PREVIEW_SIZE // 2, fit=None) -> tuple[str, dict]:
+    """Model and its analytic stand-in (the USD layer's standard_surface) side by side: (URI, metrics).
+
+    Both are shaded on the same surface samples (kescl.render's host geometry)
+    under one directional light with one exposure, each BRDF evaluated in float64:
+    the model by its reference, the stand-in as MaterialX defines the network.
+    """
+    from kescl import render as R
+    from kescl.materialx import standard_surface_brdf
+    from kescl.usd import fit_surface
+
+    fit = fit or fit_surface(model)
+    tiles, labels = [], []
+    for shape in ("sphere", "drape"):
+        samples = R.surface_samples(shape, width=size, spp=1, fov=math.radians(R.DEFAULT_FOV_DEG))
+        light = R.direction(*np.radians(R.DEFAULT_LIGHT_DEG[shape]))
+        wi, wo = samples.local(light), samples.local_view()
+        lit = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+        images = []
+        for brdf in (model.reference, lambda a, b: standard_surface_brdf(fit.inputs, a, b)):
+            f = np.zeros((samples.n, 3))
+            f[lit] = brdf(wi[lit], wo[lit]) * wi[lit, 2:3]
+            images.append(samples.resolve(f))
+        alpha = samples.coverage()
+        ev = R.auto_exposure(images[0], alpha)
+        tiles += [R.tone_map(img, alpha, ev) for img in images]
+        labels += [f"{shape}: model", f"{shape}: stand-in"]
+    return _image_uri(R.contact_sheet(tiles, labels, columns=4)), fit.metrics
+
+
+def _stand_in_section(model) -> list[str]:
+    uri, m = stand_in_comparison(model)
+    return ["<h2>USD stand-in</h2>",
+            "<p>The analytic MaterialX standard_surface that <code>kescl export-usd</code> writes for renderers "
+            "without kescl's shader, beside the model, one light and one exposure per shape "
+            "(formats/usd-material.md). Its error over the fit's direction set: median relative error "
+            f"{m['median_rel']:.1%}, 90th percentile {m['p90_rel']:.1%}, RMS {m['rms_decades']:.3f} decades.</p>",
+            f"<figure><img src='{uri}' alt='model and stand-in'><figcaption>model (left of each pair) and its "
+            "stand-in (right)</figcaption></figure>"]
+
+
 def write_report(capture, model, out_path, names=None, preview_size: int = PREVIEW_SIZE,
                  provenance: dict | None = None, figures_dir=None) -> Path:
     """Write the HTML report of ``model`` fitted to ``capture`` (a Capture or a list) to out_path.
@@ -186,6 +227,7 @@ def write_report(capture, model, out_path, names=None, preview_size: int = PREVI
               "per orientation ψ (the half vector's azimuth mod 180, to the nearest of 0, 45, 90, 135) "
               "and per incidence θi.</p>"]
     parts += [f"<h3>{_esc(n)}</h3>{_score_table(s)}" for n, s in scores]
+    parts += _stand_in_section(model)
     parts += ["<h2>Figures</h2>"]
     parts += [f"<figure><img src='{uri}' alt='{_esc(name)}'><figcaption>{_esc(FIGURE_CAPTIONS.get(name, name))}"
               f"</figcaption></figure>" for name, uri in figures]

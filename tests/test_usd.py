@@ -260,3 +260,26 @@ def test_info_describes_a_kescl_layer(exported, tmp_path):
     refused = CliRunner().invoke(main, ["info", str(bad)])
     assert refused.exit_code == 1 and "bad.usda: USD cannot read this file as a scene" in refused.output
     assert "Traceback" not in refused.output
+
+
+def test_report_shows_model_and_stand_in_side_by_side():
+    import base64
+    import io
+
+    from PIL import Image
+
+    from kescl.report import stand_in_comparison
+
+    def tiles(name):
+        uri, metrics = stand_in_comparison(example_model(name), size=64)
+        img = np.asarray(Image.open(io.BytesIO(base64.b64decode(uri.split(",", 1)[1]))).convert("RGB"), float)
+        w = (img.shape[1] - 3 * 4) // 4                       # four tiles, 4-pixel gaps
+        cut = lambda k: img[:w, k * (w + 4):k * (w + 4) + w]
+        return [cut(k) for k in range(4)], metrics
+
+    close, m_close = tiles("ggx-aniso")   # the stand-in family holds ggx-aniso well
+    far, m_far = tiles("kes")             # and the paper-form satin poorly
+    diff = lambda t: float(np.mean(np.abs(t[0] - t[1])) + np.mean(np.abs(t[2] - t[3])))
+    assert m_close["median_rel"] < m_far["median_rel"]
+    assert diff(close) < diff(far)
+    assert np.mean(close[0]) > 10                              # a lit picture, not a blank tile

@@ -89,7 +89,7 @@ def test_report_is_self_contained_and_renders_in_a_headless_browser(tmp_path, sp
     check_page(page, seed_model, score_model(seed_model, specular_capture)["rmse"])
     text = page.read_text()
     assert "KES curves of the specular capture" in text          # the provenance
-    assert text.count("<img") == 5 + 2                            # 5 renders, 2 figures
+    assert text.count("<img") == 5 + 2 + 1                        # 5 renders, 2 figures, the USD stand-in
     assert "hemisphere-weft.png" in text                          # named among those not drawn
     check_screenshot(page, tmp_path)
 

@@ -54,10 +54,19 @@ def describe_capture(path: Path) -> str:
     return describe(path)
 
 
+def describe_usd(path: Path) -> str:
+    from kescl.usd import describe_layer
+
+    return describe_layer(path)
+
+
 # Files that are not tables, by suffix; tables are told by content through the format registry.
 DESCRIBERS: dict[str, Callable[[Path], str]] = {
     ".json": describe_model,
     ".capture": describe_capture,
+    ".usda": describe_usd,
+    ".usdc": describe_usd,
+    ".usd": describe_usd,
 }
 
 

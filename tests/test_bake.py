@@ -111,5 +111,365 @@ def test_cli_bake_reports_and_refuses(scene, tmp_path):
     assert missing.exit_code == 1 and "no such scene file" in missing.output
     (scene.parent / "kes-satin.json").unlink()
     gone = CliRunner().invoke(main, ["bake", str(scene)])
-    assert gone.exit_code == 1 and "kes-satin.json: no such model file" in gone.output
+    assert gone.exit_code == 1 and "kes-satin.json@: no such model file" in gone.output
     assert "Traceback" not in gone.output
+
+
+# --- scenes built here, one per rule ---------------------------------------------------
+
+from pxr import Sdf, UsdGeom  # noqa: E402
+
+FAST = {"bakeTables": "aniso", "bakeAnisoShape": "4,8,4,8"}
+
+
+def kescl_material(stage, path, model="./ggx-aniso.json", **inputs):
+    material = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/KesclFabric")
+    shader.SetShaderId("kescl_fabric")
+    shader.CreateInput("modelFile", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(model))
+    for name, value in {**FAST, **inputs}.items():
+        shader.CreateInput(name, Sdf.ValueTypeNames.String).Set(value)
+    material.CreateSurfaceOutput("kescl").ConnectToSource(shader.CreateOutput("surface", Sdf.ValueTypeNames.Token))
+    return material
+
+
+def preview_material(stage, path):
+    material = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/Preview")
+    shader.SetShaderId("UsdPreviewSurface")
+    material.CreateSurfaceOutput().ConnectToSource(shader.CreateOutput("surface", Sdf.ValueTypeNames.Token))
+    return material
+
+
+def mesh(stage, path, material=None, purpose="", render_purpose=None):
+    m = UsdGeom.Mesh.Define(stage, path)
+    m.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (1, 1, 0)])
+    m.CreateFaceVertexCountsAttr([3])
+    m.CreateFaceVertexIndicesAttr([0, 1, 2])
+    if render_purpose:
+        m.CreatePurposeAttr(render_purpose)
+    if material is not None:
+        UsdShade.MaterialBindingAPI.Apply(m.GetPrim()).Bind(material, materialPurpose=purpose)
+    return m
+
+
+def new_scene(folder: Path, name="scene.usda"):
+    shutil.copy(EXAMPLES / "ggx-aniso.json", folder / "ggx-aniso.json")
+    stage = Usd.Stage.CreateNew(str(folder / name))
+    stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, "/World").GetPrim())
+    return stage
+
+
+def test_material_purpose_follows_compute_bound_material(tmp_path):
+    stage = new_scene(tmp_path)
+    full, preview, anyp = (kescl_material(stage, f"/World/Looks/{n}") for n in ("Full", "Preview", "Any"))
+    mesh(stage, "/World/A", full, UsdShade.Tokens.full)
+    mesh(stage, "/World/B", preview, UsdShade.Tokens.preview)
+    mesh(stage, "/World/C", anyp)
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert {m for m, _ in report.made} == {"/World/Looks/Full", "/World/Looks/Any"}
+    assert "not bound to any geometry for material purpose full" in dict(report.skipped)["/World/Looks/Preview"]
+    again = bake(tmp_path / "scene.usda", purpose="preview")
+    assert [m for m, _ in again.made] == ["/World/Looks/Preview"] and again.up_to_date == ["/World/Looks/Any"]
+    assert "/World/Looks/Full" in dict(again.skipped)
+
+
+def test_guide_and_proxy_geometry_do_not_count_unless_asked(tmp_path):
+    stage = new_scene(tmp_path)
+    mesh(stage, "/World/Render", kescl_material(stage, "/World/Looks/Render"), render_purpose="render")
+    mesh(stage, "/World/Guide", kescl_material(stage, "/World/Looks/Guide"), render_purpose="guide")
+    proxy = kescl_material(stage, "/World/Looks/Proxy")
+    UsdGeom.Xform.Define(stage, "/World/ProxyGroup").CreatePurposeAttr("proxy")   # inherited purpose
+    mesh(stage, "/World/ProxyGroup/Mesh", proxy)
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Looks/Render"]
+    skipped = dict(report.skipped)
+    assert "bound only to purpose guide (/World/Guide)" in skipped["/World/Looks/Guide"]
+    assert "purpose proxy (/World/ProxyGroup/Mesh)" in skipped["/World/Looks/Proxy"]
+    asked = bake(tmp_path / "scene.usda", include_purposes=("guide",))
+    assert [m for m, _ in asked.made] == ["/World/Looks/Guide"]
+
+
+def write_chair_asset(folder: Path):
+    """An asset whose kescl material lives inside it (relative model path, as assets ship)."""
+    (folder / "assets").mkdir()
+    shutil.copy(EXAMPLES / "ggx-aniso.json", folder / "assets" / "chair-fabric.json")
+    asset = Usd.Stage.CreateNew(str(folder / "assets" / "chair.usda"))
+    root = UsdGeom.Xform.Define(asset, "/Chair")
+    asset.SetDefaultPrim(root.GetPrim())
+    mesh(asset, "/Chair/Geom/Seat", kescl_material(asset, "/Chair/Looks/Upholstery", "./chair-fabric.json"))
+    asset.Save()
+
+
+def test_instanced_material_is_baked_once_and_reaches_every_instance(tmp_path):
+    write_chair_asset(tmp_path)
+    stage = new_scene(tmp_path)
+    for k in (1, 2, 3):
+        chair = stage.DefinePrim(f"/World/Chair_{k}")
+        chair.GetReferences().AddReference("./assets/chair.usda")
+        chair.SetInstanceable(True)
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Chair_1/Looks/Upholstery"]
+    assert report.instanced["/World/Chair_1/Looks/Upholstery"] == [f"/World/Chair_{k}" for k in (1, 2, 3)]
+    assert "instanced: baked once for 3 instances" in "\n".join(report.lines())
+    baked = Usd.Stage.Open(str(report.layer))
+    assert len(baked.GetPrototypes()) == 1                      # still one shared prototype
+    for k in (1, 2, 3):
+        std = baked.GetPrimAtPath(f"/World/Chair_{k}/Looks/Upholstery/StandardSurface")
+        assert std and UsdShade.Shader(std).GetShaderId() == "ND_standard_surface_surfaceshader"
+        kes = UsdShade.Shader(baked.GetPrimAtPath(f"/World/Chair_{k}/Looks/Upholstery/KesclFabric"))
+        assert Path(kes.GetInput("anisoTable").Get().resolvedPath).exists()
+    out = tmp_path / "scene.kescl"
+    stamp = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    again = bake(tmp_path / "scene.usda")
+    assert again.made == [] and again.up_to_date == ["/World/Chair_1/Looks/Upholstery"]
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == stamp
+
+
+def test_collection_bindings_count(tmp_path):
+    stage = new_scene(tmp_path)
+    material = kescl_material(stage, "/World/Looks/Sofa")
+    mesh(stage, "/World/Set/Sofa")
+    mesh(stage, "/World/Set/Lamp")
+    group = stage.GetPrimAtPath("/World/Set")
+    coll = Usd.CollectionAPI.Apply(group, "fabrics")
+    coll.CreateIncludesRel().AddTarget("/World/Set/Sofa")
+    UsdShade.MaterialBindingAPI.Apply(group).Bind(coll, material, bindingName="fabrics")
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Looks/Sofa"]
+
+
+def test_variants_bake_the_current_selection(tmp_path):
+    stage = new_scene(tmp_path)
+    red, blue = kescl_material(stage, "/World/Looks/Red"), kescl_material(stage, "/World/Looks/Blue")
+    cushion = UsdGeom.Mesh.Define(stage, "/World/Cushion").GetPrim()
+    vset = cushion.GetVariantSets().AddVariantSet("look")
+    for name, material in (("red", red), ("blue", blue)):
+        vset.AddVariant(name)
+        vset.SetVariantSelection(name)
+        with vset.GetVariantEditContext():
+            UsdShade.MaterialBindingAPI.Apply(cushion).Bind(material)
+    vset.SetVariantSelection("blue")
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    assert [m for m, _ in report.made] == ["/World/Looks/Blue"]
+    assert "not bound" in dict(report.skipped)["/World/Looks/Red"]
+    vset.SetVariantSelection("red")
+    stage.Save()
+    assert [m for m, _ in bake(tmp_path / "scene.usda").made] == ["/World/Looks/Red"]
+
+
+def test_folder_names_never_collide(tmp_path):
+    stage = new_scene(tmp_path)
+    mesh(stage, "/World/A", kescl_material(stage, "/World/Looks/x_Satin"))
+    mesh(stage, "/World/B", kescl_material(stage, "/World/Looks_x/Satin"))
+    stage.Save()
+    report = bake(tmp_path / "scene.usda")
+    folders = report.folders
+    assert folders["/World/Looks/x_Satin"] != folders["/World/Looks_x/Satin"]
+    assert "[folder World.Looks.x_Satin]" in "\n".join(report.lines())
+    again = bake(tmp_path / "scene.usda")
+    assert again.made == [] and len(again.up_to_date) == 2
+    from kescl.bake import FOLDER_NAME_MAX, folder_name
+    deep = "/" + "/".join(["Scope"] * 40) + "/Mat"
+    assert len(folder_name(deep)) <= FOLDER_NAME_MAX and folder_name(deep) != folder_name(deep + "2")
+
+
+# --- bad scenes: one sentence, a non-zero exit, nothing half-made -------------------------
+
+def run_bake(*args):
+    result = CliRunner().invoke(main, ["bake", *map(str, args)])
+    assert "Traceback" not in result.output, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    return result
+
+
+@pytest.mark.parametrize("content", [b"", b"#usda 1.0\n(\n  garbage", b"\x00\x01\x02 not a layer"])
+def test_unreadable_scene_is_one_sentence(tmp_path, content):
+    scene = tmp_path / "scene.usda"
+    scene.write_bytes(content)
+    result = run_bake(scene)
+    assert result.exit_code == 1
+    assert "scene.usda: USD cannot read this file as a scene" in result.output
+    assert not (tmp_path / "scene.baked.usda").exists() and not (tmp_path / "scene.kescl").exists()
+
+
+def one_material_scene(tmp_path, **inputs):
+    stage = new_scene(tmp_path)
+    material = kescl_material(stage, "/World/Looks/Fabric", **inputs)
+    mesh(stage, "/World/Drape", material)
+    return stage
+
+
+def test_mistyped_model_file_is_one_sentence(tmp_path):
+    stage = one_material_scene(tmp_path)
+    shader = stage.GetPrimAtPath("/World/Looks/Fabric/KesclFabric")
+    shader.RemoveProperty("inputs:modelFile")
+    shader.CreateAttribute("inputs:modelFile", Sdf.ValueTypeNames.String).Set("./ggx-aniso.json")
+    stage.Save()
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1
+    assert "inputs:modelFile is a string, not an asset" in result.output
+
+
+def test_out_folder_that_is_a_file_is_one_sentence(tmp_path):
+    one_material_scene(tmp_path).Save()
+    (tmp_path / "scene.kescl").write_text("not a folder")
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1 and "scene.kescl: exists and is not a folder" in result.output
+    assert (tmp_path / "scene.kescl").read_text() == "not a folder"
+
+
+def test_device_files_are_never_read(tmp_path):
+    one_material_scene(tmp_path).Save()
+    stage = Usd.Stage.Open(str(tmp_path / "scene.usda"))
+    stage.GetPrimAtPath("/World/Looks/Fabric/KesclFabric").GetAttribute("inputs:modelFile").Set(
+        Sdf.AssetPath("/dev/zero"))
+    stage.Save()
+    for extra in ((), ("--allow-outside",)):
+        result = run_bake(tmp_path / "scene.usda", *extra)
+        assert result.exit_code == 1 and "is not a regular file" in result.output, result.output
+
+
+def test_model_paths_stay_in_the_scene_tree_unless_allowed(tmp_path):
+    inside = tmp_path / "project"
+    inside.mkdir()
+    shutil.copy(EXAMPLES / "ggx-aniso.json", tmp_path / "outside.json")
+    stage = one_material_scene(inside, model="../outside.json")
+    stage.Save()
+    refused = run_bake(inside / "scene.usda")
+    assert refused.exit_code == 1 and "outside the scene's folder" in refused.output
+    assert "--allow-outside" in refused.output
+    allowed = run_bake(inside / "scene.usda", "--allow-outside")
+    assert allowed.exit_code == 0 and "made /World/Looks/Fabric" in allowed.output
+
+
+@pytest.mark.parametrize("shape, message", [
+    ("90,1000000,90,180", "asks for 1,458,000,000,000 cells, more than a bake makes"),
+    ("4,8,0,8", "needs at least 2 cells per axis"),
+    ("4,8,8", "takes 4 integers"),
+])
+def test_table_shapes_from_the_scene_are_bounded(tmp_path, shape, message):
+    one_material_scene(tmp_path, bakeAnisoShape=shape).Save()
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1 and message in result.output, result.output
+    assert not any((tmp_path / "scene.kescl").rglob("*.bsdf"))
+
+
+def test_one_failing_material_does_not_stop_the_others(tmp_path):
+    stage = new_scene(tmp_path)
+    mesh(stage, "/World/A", kescl_material(stage, "/World/Looks/Good"))
+    mesh(stage, "/World/B", kescl_material(stage, "/World/Looks/Bad", bakeTables="merl,bogus"))
+    stage.Save()
+    result = run_bake(tmp_path / "scene.usda")
+    assert result.exit_code == 1
+    assert "made /World/Looks/Good" in result.output
+    assert "failed /World/Looks/Bad: /World/Looks/Bad/KesclFabric: inputs:bakeTables names unknown" in result.output
+    baked = Usd.Stage.Open(str(tmp_path / "scene.baked.usda"))
+    assert baked.GetPrimAtPath("/World/Looks/Good/StandardSurface")
+    assert not baked.GetPrimAtPath("/World/Looks/Bad/StandardSurface")
+
+
+# --- a scene shaped like a real asset scene ---------------------------------------------
+
+BLOCKS = ("dirt", "grass", "gold", "iron", "diamond", "quartz", "prismarine", "piston", "rail", "lava",
+          "glass", "fern", "sunflower", "pillar", "powered_rail", "rail_corner")
+
+
+@pytest.fixture
+def asset_scene(tmp_path):
+    """Dozens of meshes and materials in nested scopes, a referenced sub-asset used as three
+    instances, a plain reference, subsets, purposes (render/proxy pair, guide) and the other
+    reasons a material is not baked. Returns (scene path, the materials bake must make)."""
+    write_chair_asset(tmp_path)
+    curtain = Usd.Stage.CreateNew(str(tmp_path / "assets" / "curtain.usda"))
+    curtain.SetDefaultPrim(UsdGeom.Xform.Define(curtain, "/Curtain").GetPrim())
+    shutil.copy(EXAMPLES / "ggx-aniso.json", tmp_path / "assets" / "velvet.json")
+    mesh(curtain, "/Curtain/Geom/Panel", kescl_material(curtain, "/Curtain/Looks/Velvet", "./velvet.json"))
+    curtain.Save()
+
+    stage = new_scene(tmp_path, "McScene.usda")
+    root = UsdGeom.Xform.Define(stage, "/McScene").GetPrim()
+    Usd.ModelAPI(root).SetKind("assembly")
+    stage.SetDefaultPrim(root)
+    looks = {b: preview_material(stage, f"/McScene/Looks/Blocks/{b}") for b in BLOCKS}
+    for k, b in enumerate(BLOCKS):                                # 16 block meshes in 4 nested groups
+        mesh(stage, f"/McScene/Geom/Terrain/Group_{k % 4}/Block_{k}", looks[b])
+    fabrics = {n: kescl_material(stage, f"/McScene/Looks/Fabrics/{n}")
+               for n in ("Banner", "Carpet", "Flag", "Tent", "Spare", "Hidden", "Sketch")}
+    mesh(stage, "/McScene/Geom/Props/Banner", fabrics["Banner"])
+    carpet = mesh(stage, "/McScene/Geom/Props/Carpet")
+    for half, material in (("edge", looks["gold"]), ("field", fabrics["Carpet"])):   # subset bindings
+        subset = UsdGeom.Subset.Define(stage, f"/McScene/Geom/Props/Carpet/{half}")
+        subset.CreateElementTypeAttr("face")
+        subset.CreateIndicesAttr([0])
+        subset.CreateFamilyNameAttr("materialBind")
+        UsdShade.MaterialBindingAPI.Apply(subset.GetPrim()).Bind(material)
+    mesh(stage, "/McScene/Geom/Props/Flag", fabrics["Flag"], UsdShade.Tokens.full)
+    tent = UsdGeom.Xform.Define(stage, "/McScene/Geom/Props/Tent")
+    mesh(stage, "/McScene/Geom/Props/Tent/render", fabrics["Tent"], render_purpose="render")
+    mesh(stage, "/McScene/Geom/Props/Tent/proxy", looks["dirt"], render_purpose="proxy")
+    mesh(stage, "/McScene/Geom/Props/Hidden", fabrics["Hidden"]).MakeInvisible()
+    mesh(stage, "/McScene/Geom/Guides/Sketch", fabrics["Sketch"], render_purpose="guide")
+    assert tent
+    for k in (1, 2, 3):
+        chair = stage.DefinePrim(f"/McScene/Geom/Furniture/Chair_{k}")
+        chair.GetReferences().AddReference("./assets/chair.usda")
+        chair.SetInstanceable(True)
+    stage.DefinePrim("/McScene/Geom/Furniture/Curtain").GetReferences().AddReference("./assets/curtain.usda")
+    stage.Save()
+    expected = {"/McScene/Looks/Fabrics/Banner", "/McScene/Looks/Fabrics/Carpet", "/McScene/Looks/Fabrics/Flag",
+                "/McScene/Looks/Fabrics/Tent", "/McScene/Geom/Furniture/Chair_1/Looks/Upholstery",
+                "/McScene/Geom/Furniture/Curtain/Looks/Velvet"}
+    return tmp_path / "McScene.usda", expected
+
+
+def test_asset_scene_every_material_baked_or_listed(asset_scene):
+    scene, expected = asset_scene
+    stage = Usd.Stage.Open(str(scene))
+    meshes = [p for p in Usd.PrimRange(stage.GetPseudoRoot(), Usd.TraverseInstanceProxies())
+              if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) >= 24
+    report = bake(scene, scheduler=None, workers=2)
+    assert report.failed == []
+    assert {m for m, _ in report.made} == expected
+    listed = [m for m, _ in report.made] + report.up_to_date + [p for p, _ in report.skipped]
+    assert len(listed) == len(set(listed)) == len(BLOCKS) + 7 + 2   # every material exactly once
+    skipped = dict(report.skipped)
+    assert "invisible" in skipped["/McScene/Looks/Fabrics/Hidden"]
+    assert "purpose guide" in skipped["/McScene/Looks/Fabrics/Sketch"]
+    assert "not bound" in skipped["/McScene/Looks/Fabrics/Spare"]
+    assert "not a kescl material" in skipped["/McScene/Looks/Blocks/gold"]
+    assert len(report.instanced["/McScene/Geom/Furniture/Chair_1/Looks/Upholstery"]) == 3
+    again = bake(scene)
+    assert again.made == [] and set(again.up_to_date) == expected
+
+
+def test_bake_on_a_dask_scheduler_reports_the_broken_material_and_completes_the_rest(tmp_path):
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    stage = new_scene(tmp_path)
+    (tmp_path / "broken.json").write_text('{"model": "no-such-model", "params": {}}')
+    names = [f"Fabric_{k}" for k in range(6)]
+    for k, name in enumerate(names):
+        mesh(stage, f"/World/Geom/M{k}", kescl_material(stage, f"/World/Looks/{name}"))
+    mesh(stage, "/World/Geom/Broken", kescl_material(stage, "/World/Looks/Broken", "./broken.json"))
+    stage.Save()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster:
+        result = run_bake(tmp_path / "scene.usda", "--scheduler", cluster.scheduler_address)
+        assert result.exit_code == 1
+        for name in names:
+            assert f"made /World/Looks/{name}" in result.output
+        assert "failed /World/Looks/Broken:" in result.output and "no-such-model" in result.output
+        assert "1 material(s) failed to bake" in result.output
+        again = run_bake(tmp_path / "scene.usda", "--scheduler", cluster.scheduler_address)
+    assert "0 made, 6 up to date, 1 failed" in again.output
+    baked = Usd.Stage.Open(str(tmp_path / "scene.baked.usda"))
+    assert all(baked.GetPrimAtPath(f"/World/Looks/{n}/StandardSurface") for n in names)

@@ -1,10 +1,16 @@
-"""USD material export: the layer passes UsdUtils.ComplianceChecker (with MaterialX's own
-node definitions registered, so shader input types are really checked), opens with
-Usd.Stage.Open, moves with its tables, and its analytic parameters come from a fit."""
+"""USD material export: the layer passes the checker of the installed usd-core (UsdValidation,
+or UsdUtils.ComplianceChecker where it exists), run in a fresh process that knows kescl's
+shader only through the plugin folder and MaterialX's surfaces through MaterialX's own
+definitions (so input types are really checked); it opens, moves with its tables, and its
+analytic parameters come from a fit."""
 
+import json
 import math
+import os
 import shutil
-import warnings
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,61 +20,40 @@ from kescl.cli import main
 from kescl.errors import KesclError
 from kescl.models import model_from_dict
 from kescl.presets import example_model
-from kescl.usd import (export_material, fit_surface, open_pbr_roughness, register_shader_definitions,
+from kescl.usd import (export_material, fit_ggx, fit_metrics, fit_surface, open_pbr_roughness,
+                       plugin_environment,
                        standard_surface_roughness, write_tables)
 
 pxr = pytest.importorskip("pxr")
-from pxr import Sdf, Sdr, Usd, UsdShade, UsdUtils  # noqa: E402
+from pxr import Sdf, Usd, UsdShade, UsdUtils  # noqa: E402
 
 mx = pytest.importorskip("MaterialX", reason="the test extra installs MaterialX")
 
-MTLX_TO_SDF = {"float": Sdf.ValueTypeNames.Float, "color3": Sdf.ValueTypeNames.Color3f,
-               "color4": Sdf.ValueTypeNames.Color4f, "integer": Sdf.ValueTypeNames.Int,
-               "boolean": Sdf.ValueTypeNames.Bool, "string": Sdf.ValueTypeNames.String,
-               "filename": Sdf.ValueTypeNames.Asset, "vector2": Sdf.ValueTypeNames.Float2,
-               "vector3": Sdf.ValueTypeNames.Float3, "vector4": Sdf.ValueTypeNames.Float4}
-MTLX_NODES = ("ND_standard_surface_surfaceshader", "ND_open_pbr_surface_surfaceshader")
-_KEEP = []
+VALIDATE = Path(__file__).parent / "usd_validate.py"
 
 
-def register_materialx_nodes():
-    """Sdr definitions of the MaterialX surfaces, from MaterialX's own library.
+def plugin_env(with_plugin=True):
+    """A clean environment for a USD process that knows kescl only through its plugin folder."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PXR_", "PYTHONPATH"))}
+    if with_plugin:
+        env.update(plugin_environment())
+    return env
 
-    usd-core is built without MaterialX, so its Sdr does not know ND_* nodes and
-    the checker's type-conformance rule would have nothing to check against.
-    """
-    if _KEEP:
-        return
-    doc = mx.createDocument()
-    mx.loadLibraries(mx.getDefaultDataLibraryFolders(), mx.getDefaultDataSearchPath(), doc)
-    stage = Usd.Stage.CreateInMemory()
-    for name in MTLX_NODES:
-        nodedef = doc.getNodeDef(name)
-        shader = UsdShade.Shader.Define(stage, f"/{name}")
-        shader.SetShaderId(name)
-        shader.SetSourceAsset(Sdf.AssetPath(nodedef.getSourceUri()), "mtlx")
-        for inp in nodedef.getActiveInputs():
-            if inp.getType() in MTLX_TO_SDF:
-                shader.CreateInput(inp.getName(), MTLX_TO_SDF[inp.getType()])
-        out = shader.CreateOutput("out", Sdf.ValueTypeNames.Token)
-        out.SetSdrMetadataByKey("renderType", "terminal surface")
-        for result in UsdShade.ShaderDefUtils.GetDiscoveryResults(shader, stage.GetRootLayer().identifier):
-            Sdr.Registry().AddDiscoveryResult(result)
-    _KEEP.append(stage)
-    register_shader_definitions()
-    for name in MTLX_NODES + ("kescl_fabric",):
-        assert Sdr.Registry().GetShaderNodeByIdentifier(name), name
+
+def validate(*paths, with_plugin=True):
+    """Run usd-core's checker on ``paths`` in a fresh process that does not import kescl."""
+    proc = subprocess.run([sys.executable, str(VALIDATE), *map(str, paths)], env=plugin_env(with_plugin),
+                          capture_output=True, text=True, timeout=300, cwd=str(Path(paths[0]).parent))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["kescl_imported"] is False
+    return report
 
 
 def compliance(path):
-    if not hasattr(UsdUtils, "ComplianceChecker"):
-        pytest.skip("this usd-core has no UsdUtils.ComplianceChecker (the test extra pins < 26.8)")
-    register_materialx_nodes()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        checker = UsdUtils.ComplianceChecker()
-        checker.CheckCompliance(str(path))
-    return checker.GetErrors(), checker.GetFailedChecks(), checker.GetWarnings()
+    report = validate(path)
+    assert report["kescl_fabric_found"]
+    return report["errors"]
 
 
 @pytest.fixture(scope="module")
@@ -84,10 +69,35 @@ def exported(tmp_path_factory):
     return out, path
 
 
-def test_layer_passes_the_compliance_checker(exported):
+def test_layer_passes_the_checker_of_the_installed_usd_core(exported):
     _, path = exported
-    errors, failed, warns = compliance(path)
-    assert errors == [] and failed == [] and warns == []
+    report = validate(path)
+    expected = "UsdUtils.ComplianceChecker" if hasattr(UsdUtils, "ComplianceChecker") else "UsdValidation"
+    assert report["checker"] == expected
+    assert report["errors"] == []
+
+
+def test_a_fresh_process_finds_kescl_fabric_through_the_plugin_folder(exported):
+    """Without the plugin settings the checker rejects the kescl shader: the settings are what works."""
+    _, path = exported
+    bare = validate(path, with_plugin=False)
+    assert not bare["kescl_fabric_found"]
+    assert any("kescl_fabric" in e for e in bare["errors"]), bare
+    probe = ("from pxr import Sdr, Plug; import sys; n = Sdr.Registry().GetShaderNodeByIdentifier('kescl_fabric'); "
+             "print(bool(n), sorted(n.GetShaderInputNames()) if n else [], "
+             "bool(Plug.Registry().GetPluginWithName('kescl')), 'kescl' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", probe], env=plugin_env(), capture_output=True, text=True,
+                         timeout=120, cwd=str(path.parent)).stdout.strip().splitlines()[-1]
+    assert out.startswith("True [") and "'modelFile'" in out and out.endswith("True False")
+
+
+def test_usd_plugin_path_command_prints_the_folder():
+    result = CliRunner().invoke(main, ["usd-plugin-path"])
+    folder = Path(result.output.strip())
+    assert result.exit_code == 0 and (folder / "plugInfo.json").exists() and (folder / "kescl_fabric.usda").exists()
+    env = CliRunner().invoke(main, ["usd-plugin-path", "--env"]).output
+    for name in plugin_environment():
+        assert f"export {name}=" in env
 
 
 def test_the_checker_does_check_input_types(exported, tmp_path):
@@ -101,8 +111,8 @@ def test_the_checker_does_check_input_types(exported, tmp_path):
     stage.GetRootLayer().Export(str(bad))
     for name in ("tables",):
         shutil.copytree(path.parent / name, tmp_path / name, dirs_exist_ok=True)
-    _, failed, _ = compliance(bad)
-    assert any("specular_roughness" in f and "Incorrect type" in f for f in failed), failed
+    errors = compliance(bad)
+    assert any("specular_roughness" in f and "Incorrect type" in f for f in errors), errors
 
 
 def test_layer_content(exported):
@@ -130,34 +140,76 @@ def test_layer_content(exported):
     assert kes.GetInput("exrTable").Get().path == "./tables/satin.exr"  # relative: the package moves
     assert kes.GetInput("anisoTable").Get().path == "./tables/satin.bsdf"
     assert list(kes.GetInput("param:rho_0").Get()) == example_model("kes").params["rho_0"].tolist()
+    # the stand-in's error, in readable metrics, on the material and in the layer's customData
+    record = material.GetPrim().GetCustomDataByKey("kescl:surfaceFit")
+    assert 0 < record["median_rel_error"] <= record["p90_rel_error"] and record["rms_decades"] > 0
+    assert record["lobes"].startswith("diffuse,specular")
+    layer_record = stage.GetRootLayer().customLayerData["kescl"]["standIns"][str(material.GetPath())]
+    assert layer_record["median_rel_error"] == record["median_rel_error"]
+    # what standard_surface holds is what kescl.materialx evaluated
+    assert std.GetInput("specular_IOR").Get() == pytest.approx(record["eta"], rel=1e-6)
 
 
 def test_package_moves(exported, tmp_path):
     out, _ = exported
     moved = tmp_path / "moved"
     shutil.copytree(out, moved)
-    errors, failed, _ = compliance(moved / "fabric.usda")  # MissingReferenceChecker resolves assets
-    assert errors == [] and failed == []
+    assert compliance(moved / "fabric.usda") == []  # the missing-reference check resolves assets
     stage = Usd.Stage.Open(str(moved / "fabric.usda"))
     kes = next(UsdShade.Shader(p) for p in stage.Traverse() if p.GetName() == "KesclFabric")
     assert kes.GetInput("exrTable").Get().resolvedPath.startswith(str(moved))
 
 
-def test_fit_recovers_ggx_and_moves_with_the_model():
+def test_ggx_seed_fit_recovers_ggx_and_moves_with_the_model():
     ggx = example_model("ggx-aniso")
-    fit = fit_surface(ggx)
-    assert fit.alpha_x == pytest.approx(0.35, rel=1e-3) and fit.alpha_y == pytest.approx(0.12, rel=1e-3)
-    assert fit.eta == pytest.approx(1.57, rel=1e-3)
-    np.testing.assert_allclose(fit.diffuse, ggx.params["diffuse"], rtol=1e-3)
-    rougher = fit_surface(ggx.with_params(alpha_y=0.5))
-    assert rougher.alpha_y == pytest.approx(0.5, rel=1e-3) and rougher.alpha_x == pytest.approx(0.35, rel=1e-3)
-    # a KES fabric: sharpen the warp curve and the fitted warp roughness drops
-    base = example_model("kes-microfacet")
-    params = dict(base.to_dict()["params"])
-    params["rho_90"] = [v * math.exp(-0.02 * i * i) for i, v in enumerate(params["rho_90"])]
-    sharper = model_from_dict({"model": "kes-microfacet", "params": params})
-    a, b = fit_surface(base), fit_surface(sharper)
-    assert abs(b.alpha_y - a.alpha_y) > 0.01 or abs(b.alpha_x - a.alpha_x) > 0.01
+    params, err = fit_ggx(ggx)
+    assert params["alpha_x"] == pytest.approx(0.35, rel=1e-3) and params["alpha_y"] == pytest.approx(0.12, rel=1e-3)
+    assert params["eta"] == pytest.approx(1.57, rel=1e-3) and err < 1e-4
+    np.testing.assert_allclose(params["diffuse"], ggx.params["diffuse"], rtol=1e-3)
+    rougher, _ = fit_ggx(ggx.with_params(alpha_y=0.5))
+    assert rougher["alpha_y"] == pytest.approx(0.5, rel=1e-3) and rougher["alpha_x"] == pytest.approx(0.35, rel=1e-3)
+
+
+class NetworkModel:
+    """A 'model' that is a standard_surface network itself: the fit must find it again."""
+
+    name = "standard_surface"
+
+    def __init__(self, inputs):
+        self.inputs = inputs
+
+    def reference(self, wi, wo):
+        from kescl.materialx import standard_surface_brdf
+        return standard_surface_brdf(self.inputs, wi, wo)
+
+
+def test_stand_in_recovers_a_two_lobe_network_and_keeps_the_coat():
+    """Weft lobe as specular, warp lobe as coat: the fit keeps the coat and finds both families."""
+    truth = {"base": 1.0, "base_color": (0.3, 0.05, 0.05), "specular": 1.0, "specular_color": (1, 1, 1),
+             "specular_IOR": 1.55, "specular_roughness": 0.35, "specular_anisotropy": 0.7,
+             "specular_rotation": 0.0, "coat": 0.8, "coat_color": (1, 1, 1), "coat_IOR": 1.55,
+             "coat_roughness": 0.25, "coat_anisotropy": 0.8, "coat_rotation": 0.25}
+    fit = fit_surface(NetworkModel(truth))
+    assert "coat" in fit.lobes and fit.lobes["coat"] > 0.05
+    assert fit.metrics["median_rel"] < 0.02
+    (sx, sy), (cx, cy) = fit.lobe_alphas("specular"), fit.lobe_alphas("coat")
+    assert (sx > sy) != (cx > cy)            # one lobe per fibre family, at right angles
+    assert 1.45 < fit.eta < 1.65
+
+
+def test_stand_in_on_a_kes_fabric_keeps_eta_sensible_and_reports_its_error():
+    fit = fit_surface(example_model("kes"))
+    assert 1.3 < fit.eta < 2.0                       # the prior, not the bound (2.9)
+    m = fit.metrics
+    assert 0 < m["median_rel"] <= m["p90_rel"] and m["rms_decades"] > 0
+    assert (fit.warning() is not None) == (m["median_rel"] > 0.25)
+
+
+def test_fit_metrics_read_as_relative_errors():
+    ref = np.array([[1.0, 2.0, 4.0], [1.0, 1.0, 1.0]])
+    m = fit_metrics(ref * 1.1, ref)
+    assert m["median_rel"] == pytest.approx(0.1) and m["p90_rel"] == pytest.approx(0.1)
+    assert m["rms_decades"] == pytest.approx(math.log10(1.1), rel=1e-4)
 
 
 def test_roughness_mappings_invert_the_materialx_conventions():
@@ -182,8 +234,7 @@ def test_cli_export_usd(tmp_path):
                                        "--tint", "0.6", "0.05", "0.05"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "out" / "f.bsdf").exists()
-    errors, failed, _ = compliance(tmp_path / "out" / "f.usda")
-    assert errors == [] and failed == []
+    assert compliance(tmp_path / "out" / "f.usda") == []
     bad = CliRunner().invoke(main, ["export-usd", str(model), "-o", str(tmp_path / "g.usda"),
                                     "--tables", "none", "--tint", "2", "0", "0"])
     assert bad.exit_code == 1 and "--tint takes three numbers in [0, 1]" in bad.output
@@ -193,3 +244,42 @@ def test_cli_export_usd(tmp_path):
 def test_missing_table_is_refused(tmp_path):
     with pytest.raises(KesclError, match="no such table file"):
         export_material(example_model("ggx-aniso"), tmp_path / "x.usda", {"exr": tmp_path / "none.exr"})
+
+
+def test_info_describes_a_kescl_layer(exported, tmp_path):
+    _, path = exported
+    result = CliRunner().invoke(main, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    out = result.output
+    assert "material /Satin/Materials/Satin: kescl fabric, model 'kes'" in out
+    assert "StandardSurface (ND_standard_surface_surfaceshader)" in out and "KesclFabric (kescl_fabric)" in out
+    assert "exrTable: ./tables/satin.exr (found)" in out and "anisoTable: ./tables/satin.bsdf (found)" in out
+    assert "median relative error" in out and "decades" in out
+    bad = tmp_path / "bad.usda"
+    bad.write_text("#usda 1.0\n(\n garbage")
+    refused = CliRunner().invoke(main, ["info", str(bad)])
+    assert refused.exit_code == 1 and "bad.usda: USD cannot read this file as a scene" in refused.output
+    assert "Traceback" not in refused.output
+
+
+def test_report_shows_model_and_stand_in_side_by_side():
+    import base64
+    import io
+
+    from PIL import Image
+
+    from kescl.report import stand_in_comparison
+
+    def tiles(name):
+        uri, metrics = stand_in_comparison(example_model(name), size=64)
+        img = np.asarray(Image.open(io.BytesIO(base64.b64decode(uri.split(",", 1)[1]))).convert("RGB"), float)
+        w = (img.shape[1] - 3 * 4) // 4                       # four tiles, 4-pixel gaps
+        cut = lambda k: img[:w, k * (w + 4):k * (w + 4) + w]
+        return [cut(k) for k in range(4)], metrics
+
+    close, m_close = tiles("ggx-aniso")   # the stand-in family holds ggx-aniso well
+    far, m_far = tiles("kes")             # and the paper-form satin poorly
+    diff = lambda t: float(np.mean(np.abs(t[0] - t[1])) + np.mean(np.abs(t[2] - t[3])))
+    assert m_close["median_rel"] < m_far["median_rel"]
+    assert diff(close) < diff(far)
+    assert np.mean(close[0]) > 10                              # a lit picture, not a blank tile

@@ -41,11 +41,19 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name, grazing_cap,
     planned = table_paths(out.resolve().parent, out.stem, kinds)
     check_outputs([out, *planned.values()], [model_file], force=force)
     model = apply_grazing_cap(load_model(model_file), grazing_cap, model_file)
+    from kescl.usd import fit_surface
+
+    fit = fit_surface(model)
     with commit_together():                     # the layer and its tables appear together or not at all
         paths = write_tables(model, out.resolve().parent, out.stem, kinds,
                              aniso_shape=parse_shape(aniso_shape, 4, "an anisotropic table"),
                              show_progress=True)
-        export_material(model, out, paths, tint, model_path=model_file, name=name)
+        export_material(model, out, paths, tint, model_path=model_file, name=name, fit=fit)
+    if fit.warning():
+        click.echo(f"kescl: warning: {fit.warning()}", err=True)
+    m = fit.metrics
+    click.echo(f"stand-in (standard_surface, lobes {', '.join(['specular', *fit.lobes])}): median relative "
+               f"error {m['median_rel']:.1%}, p90 {m['p90_rel']:.1%}, RMS {m['rms_decades']:.3f} decades")
     made = ", ".join(str(p) for p in paths.values())
     click.echo(f"wrote {out} (material for model '{model.name}'" + (f"; tables {made})" if made else ")"))
 
@@ -54,14 +62,55 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name, grazing_cap,
 @click.argument("scene", type=click.Path(dir_okay=False))
 @click.option("--out-dir", default=None, type=click.Path(file_okay=False),
               help="Where the materials' files go (default: SCENE's name + .kescl beside it).")
-def bake(scene, out_dir):
-    """Make tables and shader inputs for the kescl materials SCENE's visible geometry uses.
+@click.option("--purpose", default="full", show_default=True, type=click.Choice(["full", "preview", "allPurpose"]),
+              help="Material purpose of the bindings to follow; falls back to allPurpose bindings as "
+                   "USD's ComputeBoundMaterial does.")
+@click.option("--include-purpose", "include_purposes", multiple=True, type=click.Choice(["guide", "proxy"]),
+              help="Also bake materials of geometry with this render purpose (default: only default and render).")
+@click.option("--allow-outside", is_flag=True,
+              help="Read model files outside the scene's folder tree (refused by default).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler for the per-material work (e.g. tcp://host:8786); default: in this "
+                   "process for a few materials, an embedded LocalCluster for many.")
+@click.option("--workers", default=None, type=click.IntRange(min=1),
+              help="Worker processes of the embedded LocalCluster (default: Dask's choice).")
+def bake(scene, out_dir, purpose, include_purposes, allow_outside, scheduler, workers):
+    """Make tables and shader inputs for the kescl materials SCENE renders.
 
     Writes SCENE.baked.usda, which sublayers SCENE and fills the materials in;
-    a rerun remakes only materials whose model file or options changed.
+    a rerun remakes only materials whose model file or options changed. Every
+    material is listed: made, up to date, failed or skipped, with the reason.
     """
+    import sys
+
     from kescl.bake import bake as bake_scene
 
-    report = bake_scene(scene, out_dir, show_progress=True)
+    report = bake_scene(scene, out_dir, show_progress=True, purpose=purpose,
+                        include_purposes=include_purposes, allow_outside=allow_outside,
+                        scheduler=scheduler, workers=workers)
     for line in report.lines():
         click.echo(line)
+    if report.failed:
+        click.echo(f"kescl: error: {len(report.failed)} material(s) failed to bake (listed above); "
+                   "the others are in the baked layer.", err=True)
+        sys.exit(1)
+
+
+@main.command("usd-plugin-path")
+@click.option("--env", "as_env", is_flag=True,
+              help="Print the environment settings (sh syntax) that make any USD process find the shader.")
+def usd_plugin_path(as_env):
+    """Print the folder of kescl's USD plugin (plugInfo.json + the kescl_fabric shader definition).
+
+    Point PXR_PLUGINPATH_NAME and Sdr's filesystem discovery at it
+    (formats/usd-material.md) and validators and renderer plugins find kescl_fabric
+    without importing kescl.
+    """
+    from kescl.usd import plugin_environment, plugin_path
+
+    if not as_env:
+        click.echo(str(plugin_path()))
+        return
+    for name, value in plugin_environment().items():
+        extra = f"${{{name}:+:${name}}}"   # keep what was there (all three are ':'-separated)
+        click.echo(f"export {name}=\"{value}{extra}\"")

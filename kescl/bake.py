@@ -478,7 +478,7 @@ def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None
             model_file = entry["options"]["model_file"]
             warning = albedo_warning(load_model(model_file), f"{name} ({model_file})")
             if warning:
-                report.warnings.append((name, warning))
+                report.warnings.append((name, warning.removeprefix("warning: ")))
         baked.append(entry)
     if not baked:
         return report

@@ -70,3 +70,57 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
                 lobe * p[4] + (R(1.0) - p[4]) * (lobe_w5 + diff * p[7]) };
     return f;
 }
+
+/* The per-cell table interface (grid.h). On the grid sin^2(theta_h) = st^2,
+ * so the exponent e = nu cos^2(az) + nv sin^2(az) is uniform per rotation and
+ * log(h_z^2) per cell: one exponential per rotation. The lobe's scale, the
+ * Fresnel weight (1 - k)^5 (k = cos theta_d) and the diffuse term are per cell. */
+#define KESCL_GRID 1
+#define GRID_TERMS 1
+
+typedef struct { VREAL quarter_log_hz2, lobe_scale, w5, diff; } grid_cell_t;
+
+/* 1 - (1 - x)^5 without cancellation (as_one_minus_pow5, lane by lane) */
+KINLINE VREAL asv_one_minus_pow5(VREAL x)
+{
+    return x * (R(5.0) + x * (R(-10.0) + x * (R(10.0) + x * (R(-5.0) + x))));
+}
+
+KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p)
+{
+    const REAL nu = p[0], nv = p[1];
+    const REAL norm = K_SQRT((nu + R(1.0)) * (nv + R(1.0))) * (R(0.125) * K_INV_PI);
+    const VREAL sin2_h = in->st * in->st;
+    const VREAL y = R(1.0) - sin2_h;
+    const VREAL y_err = -sin2_h - (y - R(1.0));         /* see kescl_brdf */
+    const VINT near_normal = sin2_h < R(0.5);
+    const VREAL log_hz2 = near_normal ? kv_log(y) + y_err * (R(2.0) - y) : kv_log(in->ct * in->ct);
+    const VREAL k = in->cd, mx = kv_max(in->ci, in->co);
+    const VREAL one_minus_k = kv_min(in->sd * in->sd / (R(1.0) + k), (VREAL)R(1.0));
+    const VREAL omk2 = one_minus_k * one_minus_k;
+    grid_cell_t c;
+    c.quarter_log_hz2 = R(0.25) * log_hz2;
+    c.lobe_scale = norm / kv_max(k * mx, (VREAL)K_TINY);
+    c.w5 = omk2 * omk2 * one_minus_k;
+    c.diff = (R(28.0) / R(23.0) * K_INV_PI) * asv_one_minus_pow5(R(0.5) * in->ci)
+             * asv_one_minus_pow5(R(0.5) * in->co);
+    return c;
+}
+
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+{
+    const REAL e = p[0] * ca * ca + p[1] * sa * sa;          /* uniform per rotation */
+    const VREAL half_exp = c->quarter_log_hz2 * e;
+    const VREAL h = half_exp > AS_HALF_EXP_MIN ? kv_exp(half_exp) : (VREAL)R(0.0);
+    t[0] = h * h;
+}
+
+KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)
+{
+    const VREAL lobe = c->lobe_scale * mean[0];
+    const VREAL lw5 = lobe * c->w5;
+    vrgb_t f = { lobe * p[2] + (R(1.0) - p[2]) * (lw5 + c->diff * p[5]),
+                 lobe * p[3] + (R(1.0) - p[3]) * (lw5 + c->diff * p[6]),
+                 lobe * p[4] + (R(1.0) - p[4]) * (lw5 + c->diff * p[7]) };
+    return f;
+}

@@ -105,3 +105,87 @@ __kernel void tabulate_aniso(__global const uint* restrict pairs,
     out[o + 1] = f.g;
     out[o + 2] = f.b;
 }
+
+#ifdef KESCL_GRID
+/* The per-cell interface (grid.h): GRID_VW cells per work-item. The host lays
+ * the cells' rotation-invariant geometry out as 10 planes of n_pad values
+ * (st, ct, sd, cd, ix, iy, ci, ox, oy, co; computed in float64, then rounded),
+ * n_pad a multiple of GRID_VW, the padding repeating the last cell. */
+KINLINE grid_in_t grid_load(__global const REAL* restrict geom, size_t n_pad, size_t g)
+{
+    __global const VREAL* v = (__global const VREAL*)(geom + g);
+    const size_t s = n_pad / GRID_VW;
+    grid_in_t in = { v[0], v[s], v[2 * s], v[3 * s], v[4 * s], v[5 * s], v[6 * s], v[7 * s],
+                     v[8 * s], v[9 * s] };
+    return in;
+}
+
+/* Store lane values of f at out[3 d] for the lanes' destinations d (scattered). */
+KINLINE void grid_store(__global REAL* restrict out, __global const uint* restrict dest, size_t g,
+                        size_t base, vrgb_t f)
+{
+    REAL r[GRID_VW], gr[GRID_VW], b[GRID_VW];
+    *(VREAL*)r = f.r;
+    *(VREAL*)gr = f.g;
+    *(VREAL*)b = f.b;
+    for (int l = 0; l < GRID_VW; l++) {
+        const size_t o = 3 * (base + dest[g + l]);
+        out[o] = r[l];
+        out[o + 1] = gr[l];
+        out[o + 2] = b[l];
+    }
+}
+
+/* The isotropic MERL average in one launch: each work-item takes GRID_VW
+ * cells, computes their invariants once, loops over all n_az rotations
+ * (cos_az, sin_az) summing the model's terms in registers (in blocks of
+ * `block` rotations, so float32 rounding grows as 2 sqrt(n_az), not n_az),
+ * and writes RGB straight into the full table (n_th, n_td, n_pd, 3) at dest
+ * and, when the phi_d axis is folded, at its mirror dest2 (else dest2 = dest).
+ * Cells below the horizon are never written: the host zeroes the table once. */
+__kernel void tabulate_iso_grid(__global const REAL* restrict geom, const uint n_pad,
+                                __global const uint* restrict dest, __global const uint* restrict dest2,
+                                __global const REAL* restrict cos_az, __global const REAL* restrict sin_az,
+                                const uint n_az, const uint block,
+                                __global const REAL* restrict p, __global REAL* restrict out)
+{
+    const size_t g = get_global_id(0) * GRID_VW;
+    const grid_in_t in = grid_load(geom, n_pad, g);
+    const grid_cell_t cell = grid_cell(&in, p);
+    VREAL sum[GRID_TERMS], part[GRID_TERMS], t[GRID_TERMS];
+    for (int m = 0; m < GRID_TERMS; m++) sum[m] = (VREAL)R(0.0);
+    for (uint r0 = 0; r0 < n_az; r0 += block) {
+        const uint r1 = r0 + block < n_az ? r0 + block : n_az;
+        for (int m = 0; m < GRID_TERMS; m++) part[m] = (VREAL)R(0.0);
+        for (uint r = r0; r < r1; r++) {
+            grid_terms(t, &cell, cos_az[r], sin_az[r], p);
+            for (int m = 0; m < GRID_TERMS; m++) part[m] += t[m];
+        }
+        for (int m = 0; m < GRID_TERMS; m++) sum[m] += part[m];
+    }
+    const REAL w = R(1.0) / (REAL)n_az;
+    for (int m = 0; m < GRID_TERMS; m++) sum[m] *= w;
+    const vrgb_t f = grid_value(sum, &cell, p);
+    grid_store(out, dest, g, 0, f);
+    grid_store(out, dest2, g, 0, f);
+}
+
+/* One theta_h slab of the anisotropic table: GRID_VW (theta_d, phi_d) pairs
+ * per work-item, their invariants once, then every computed phi_h bin k
+ * (cos_ph, sin_ph) written to out[k][dest] ((n_k, n_td * n_pd, 3) block). */
+__kernel void tabulate_aniso_grid(__global const REAL* restrict geom, const uint n_pad,
+                                  __global const uint* restrict dest,
+                                  __global const REAL* restrict cos_ph, __global const REAL* restrict sin_ph,
+                                  const uint n_k, const uint slab_cells,
+                                  __global const REAL* restrict p, __global REAL* restrict out)
+{
+    const size_t g = get_global_id(0) * GRID_VW;
+    const grid_in_t in = grid_load(geom, n_pad, g);
+    const grid_cell_t cell = grid_cell(&in, p);
+    VREAL t[GRID_TERMS];
+    for (uint k = 0; k < n_k; k++) {
+        grid_terms(t, &cell, cos_ph[k], sin_ph[k], p);
+        grid_store(out, dest, g, (size_t)k * slab_cells, grid_value(t, &cell, p));
+    }
+}
+#endif

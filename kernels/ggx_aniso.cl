@@ -23,3 +23,51 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
     rgb_t f = { d * p[3] + s * p[6], d * p[4] + s * p[7], d * p[5] + s * p[8] };
     return f;
 }
+
+/* The per-cell table interface (grid.h). Over a cell's rotations only D's
+ * q and the two Smith roots change; Fresnel (cos theta_i.h = cd), the
+ * diffuse term and the colours are per cell. With a_lo <= a_hi the smaller
+ * and larger of ax, ay, and w_hi the rotated component of w along the
+ * rougher axis, ax^2 wx^2 + ay^2 wy^2 = a_lo^2 |w_xy|^2 + (a_hi^2 - a_lo^2) w_hi^2:
+ * every term positive (no cancellation) and |w_xy|^2 rotation-invariant.
+ * Per rotation: 15 flops, 2 square roots, 1 division. */
+#define KESCL_GRID 1
+#define GRID_TERMS 1
+
+typedef struct { VREAL ix, iy, ox, oy, ci, co, pi, po, st2, ct2, F; } grid_cell_t;
+
+KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p)
+{
+    const REAL lo2 = k_min(p[0] * p[0], p[1] * p[1]);
+    grid_cell_t c;
+    c.ix = in->ix; c.iy = in->iy; c.ox = in->ox; c.oy = in->oy;
+    c.ci = in->ci; c.co = in->co;
+    c.pi = in->ci * in->ci + lo2 * (in->ix * in->ix + in->iy * in->iy);
+    c.po = in->co * in->co + lo2 * (in->ox * in->ox + in->oy * in->oy);
+    c.st2 = in->st * in->st;
+    c.ct2 = in->ct * in->ct;
+    c.F = kv_fresnel_dielectric(kv_min(kv_max(in->cd, (VREAL)R(0.0)), (VREAL)R(1.0)), p[2]);
+    return c;
+}
+
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+{
+    const REAL ax2 = p[0] * p[0], ay2 = p[1] * p[1];
+    const int x_lo = ax2 <= ay2;
+    /* w_hi = s1 wx0 + c1 wy0: the rotated y component when ax is the smaller, else x */
+    const REAL s1 = x_lo ? sa : ca, c1 = x_lo ? ca : -sa;
+    const REAL dA = x_lo ? ay2 - ax2 : ax2 - ay2;
+    const REAL Q = ca * ca / ax2 + sa * sa / ay2;          /* uniform per rotation */
+    const VREAL wi = s1 * c->ix + c1 * c->iy, wo = s1 * c->ox + c1 * c->oy;
+    const VREAL si = KV_SQRT(c->pi + dA * wi * wi), so = KV_SQRT(c->po + dA * wo * wo);
+    const VREAL q = c->st2 * Q + c->ct2;
+    t[0] = R(1.0) / kv_max(q * q * (c->co * si + c->ci * so), (VREAL)K_TINY);
+}
+
+KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)
+{
+    const VREAL s = c->F * mean[0] * (R(0.5) * K_INV_PI / (p[0] * p[1]));
+    const REAL d = K_INV_PI;
+    vrgb_t f = { d * p[3] + s * p[6], d * p[4] + s * p[7], d * p[5] + s * p[8] };
+    return f;
+}

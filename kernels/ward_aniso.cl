@@ -37,3 +37,42 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
     rgb_t f = { d * p[2] + s * p[5], d * p[3] + s * p[6], d * p[4] + s * p[7] };
     return f;
 }
+
+/* The per-cell table interface (grid.h). On the grid h_z = cos theta_h and
+ * k = cos theta_d are rotation-invariant and the exponent is
+ * -tan^2(theta_h) Q(az) with Q = cos^2/ax^2 + sin^2/ay^2 uniform per rotation:
+ * one exponential per rotation, everything else per cell. */
+#define KESCL_GRID 1
+#define GRID_TERMS 1
+
+typedef struct { VREAL half_t2, inv_hz2, scale; } grid_cell_t;
+
+KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p)
+{
+    const REAL ax = p[0], ay = p[1];
+    const VREAL hz2 = in->ct * in->ct, k2 = in->cd * in->cd;
+    const VREAL inv = R(1.0) / kv_max(hz2 * k2, (VREAL)K_TINY);
+    grid_cell_t c;
+    c.inv_hz2 = k2 * inv;
+    c.half_t2 = -R(0.5) * in->st * in->st * c.inv_hz2;     /* -tan^2(theta_h) / 2 */
+    c.scale = (R(0.25) * K_INV_PI / (ax * ay)) * (hz2 * inv);  /* norm / k^2 */
+    return c;
+}
+
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+{
+    const REAL ax = p[0], ay = p[1];
+    const REAL Q = ca * ca / (ax * ax) + sa * sa / (ay * ay);   /* uniform per rotation */
+    const VREAL half_exp = c->half_t2 * Q;
+    /* (exp(-q/2) / hz^2)^2 as in kescl_brdf: finite, and gradual underflow */
+    const VREAL g = half_exp > WARD_HALF_EXP_MIN ? c->inv_hz2 * kv_exp(half_exp) : (VREAL)R(0.0);
+    t[0] = g * g;
+}
+
+KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)
+{
+    const VREAL s = c->scale * mean[0];
+    const REAL d = K_INV_PI;
+    vrgb_t f = { d * p[2] + s * p[5], d * p[3] + s * p[6], d * p[4] + s * p[7] };
+    return f;
+}

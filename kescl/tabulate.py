@@ -44,6 +44,35 @@ class IsoTable:
         return self.valid.shape
 
 
+# Rotations from the lobe (rotations_for): the midpoint rule over the rotation
+# converges like exp(-c N w) for a lobe of relative width w in phi_h, so N is
+# proportional to 1 / w; ROTATIONS_PER_WIDTH is set by the study in
+# BENCHMARKS.md (examples/azimuth_convergence.py) so that every table is within
+# float32 rounding of the converged average.
+ROTATIONS_PER_WIDTH = 10.0
+MIN_AZIMUTHS = 32
+MAX_AZIMUTHS = 8192
+
+
+def rotations_for(model: Model) -> int:
+    """The rotation count of the model's isotropic table: from its lobe's width in phi_h
+    (Model.lobe_azimuth_width), a power of two in [MIN_AZIMUTHS, MAX_AZIMUTHS];
+    DEFAULT_AZIMUTHS for a model that does not state its width."""
+    width = model.lobe_azimuth_width()
+    if width is None:
+        return DEFAULT_AZIMUTHS
+    n = ROTATIONS_PER_WIDTH / max(width, 1e-12)
+    return int(min(max(2 ** int(np.ceil(np.log2(max(n, 1.0)))), MIN_AZIMUTHS), MAX_AZIMUTHS))
+
+
+def rotation_rule(model: Model) -> str:
+    """How rotations_for chose (for the table's provenance)."""
+    width = model.lobe_azimuth_width()
+    if width is None:
+        return "default"
+    return f"lobe width {width:.3g}"
+
+
 def azimuth_angles(n_azimuth: int) -> np.ndarray:
     """Midpoints of n equal steps over [0, pi): the fabric rotations averaged."""
     if n_azimuth < 1:
@@ -59,7 +88,7 @@ def _grid(shape: tuple[int, int, int], fold_phi_d: bool):
     valid = geo.above_horizon_mask(th, td, pd)
     todo = valid.copy()
     if fold_phi_d:
-        todo[:, :, shape[2] // 2:] = False
+        todo[:, :, (shape[2] + 1) // 2:] = False  # an odd axis computes its middle bin
     i, j, k = np.nonzero(todo)
     a = np.cos(th)[i] * np.cos(td)[j]
     b = np.sin(th)[i] * np.sin(td)[j] * np.cos(pd)[k]
@@ -82,62 +111,198 @@ def _fill_mirror(rgb: np.ndarray, model: Model) -> None:
 
 def check_table_values(values: np.ndarray, model: Model) -> None:
     """Refuse to hand on a table with NaN, Inf or negative computed values (a model bug)."""
+    # min/max propagate NaN: two reductions check everything without temporaries
+    if values.min(initial=0.0) >= 0.0 and values.max(initial=0.0) < np.inf:
+        return
     bad = ~np.isfinite(values) | (values < 0)
     if bad.any():
         raise KesclError(f"model '{model.name}' produced {int(bad.any(-1).sum())} non-finite or "
                          "negative table cells; nothing was written (please report this model file).")
 
 
-def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str = "float32",
-                 shape=geo.MERL_SHAPE, show_progress: bool = True) -> IsoTable:
-    """The model's isotropic MERL table, computed by the OpenCL kernel."""
+def grid_planes(theta_h, theta_d, phi_d) -> np.ndarray:
+    """The rotation-invariant geometry of cells (float64), as the grid kernels read it.
+
+    (10, N) planes st, ct, sd, cd, ix, iy, ci, ox, oy, co: the cell in its own
+    frame, h = (st, 0, ct), wi = (ix, iy, ci), wo = (ox, oy, co) (kernels/grid.h).
+    Computed in float64 so that z components near grazing keep their digits.
+    """
+    st, ct, sd, cd = np.sin(theta_h), np.cos(theta_h), np.sin(theta_d), np.cos(theta_d)
+    sp, cp = np.sin(phi_d), np.cos(phi_d)
+    dx, dy = sd * cp, sd * sp
+    a, b = ct * cd, st * dx
+    return np.stack([st, ct, sd, cd, ct * dx + st * cd, dy, a - b,
+                     -ct * dx + st * cd, -dy, a + b])
+
+
+def padded(a: np.ndarray, multiple: int) -> np.ndarray:
+    """a (last axis) padded to a multiple of ``multiple`` by repeating its last entry."""
+    n = a.shape[-1]
+    n_pad = max(-(-n // multiple) * multiple, multiple)
+    return np.concatenate([a, np.repeat(a[..., -1:], n_pad - n, axis=-1)], axis=-1)
+
+
+def grid_kernels(prog) -> bool:
+    """True when the model's program has the per-cell table kernels (kernels/grid.h)."""
+    return "tabulate_iso_grid" in prog.kernel_names.split(";")
+
+
+GRID_VW = 16  # cells per work-item in the grid kernels (kernels/grid.h)
+
+
+class _IsoGridPlan:
+    """Device buffers of one grid shape, made once per process and reused by every model:
+    the cells' geometry planes, their destinations in the table (and mirrors), and
+    the output table itself, zeroed once (below-horizon cells are never written)."""
+
+    def __init__(self, shape: tuple[int, int, int], fold: bool, dtype):
+        import pyopencl as cl
+
+        from kescl.cl.context import get_context
+
+        ctx, mf = get_context(), cl.mem_flags
+        i, j, k, valid, *_ = _grid(shape, fold)
+        th, td, pd = geo.merl_bin_centers(shape)
+        n_td, n_pd = shape[1], shape[2]
+        dest = ((i * n_td + j) * n_pd + k).astype(np.uint32)
+        dest2 = ((i * n_td + j) * n_pd + (n_pd - 1 - k)).astype(np.uint32) if fold else dest
+        geom = padded(grid_planes(th[i], td[j], pd[k]), GRID_VW)
+        self.n_cells, self.n_pad = len(i), geom.shape[1]
+        up = lambda a, t: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
+                                    hostbuf=np.ascontiguousarray(a, dtype=t))
+        self.geom = up(geom, dtype)
+        self.dest, self.dest2 = up(padded(dest, GRID_VW), np.uint32), up(padded(dest2, GRID_VW), np.uint32)
+        self.size = int(np.prod(shape)) * 3
+        self.out = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.zeros(self.size, dtype))
+        self.valid = valid
+
+
+@functools.lru_cache(maxsize=4)
+def _iso_grid_plan(shape, fold: bool, dtype) -> _IsoGridPlan:
+    return _IsoGridPlan(shape, fold, np.dtype(dtype).type)
+
+
+@functools.lru_cache(maxsize=16)
+def _rotation_buffers(n_azimuth: int, dtype):
+    """cos, sin of the rotations averaged, on the device (one pair per rotation count)."""
     import pyopencl as cl
 
-    from kescl.cl.context import get_context, get_queue, program_for
-    from kescl.progress import progress
+    from kescl.cl.context import get_context
 
-    dtype = np.float64 if precision == "float64" else np.float32
+    az = azimuth_angles(n_azimuth)
+    mf = cl.mem_flags
+    return tuple(cl.Buffer(get_context(), mf.READ_ONLY | mf.COPY_HOST_PTR,
+                           hostbuf=np.ascontiguousarray(f(az), dtype=dtype)) for f in (np.cos, np.sin))
+
+
+@functools.lru_cache(maxsize=32)
+def _kernel(prog, name: str):
+    import pyopencl as cl
+
+    return cl.Kernel(prog, name)
+
+
+def _tabulate_iso_grid(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
+    """The grid path: one launch (a few, for the progress bar), the table assembled on the device."""
+    import pyopencl as cl
+
+    from kescl.cl.context import get_context, get_queue
+
+    q = get_queue()
+    plan = _iso_grid_plan(tuple(shape), model.iso_mirror_symmetric, np.dtype(dtype).str)
+    cos_az, sin_az = _rotation_buffers(n_azimuth, np.dtype(dtype).str)
+    pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                     hostbuf=np.ascontiguousarray(model.pack(), dtype=dtype))
+    kern = _kernel(prog, "tabulate_iso_grid")
+    # Partial sums over blocks of ~sqrt(n) rotations: float32 rounding then grows as 2 sqrt(n).
+    block = max(1, int(np.ceil(np.sqrt(n_azimuth))))
+    step = max(GRID_VW, CELLS_PER_LAUNCH // 4 // GRID_VW * GRID_VW)
+    for start in range(0, plan.n_pad, step):
+        count = min(step, plan.n_pad - start)
+        kern(q, (count // GRID_VW,), None, plan.geom, np.uint32(plan.n_pad), plan.dest, plan.dest2,
+             cos_az, sin_az, np.uint32(n_azimuth), np.uint32(block), pbuf, plan.out,
+             global_offset=(start // GRID_VW,))
+        q.finish()
+        bar.update(min(count, max(plan.n_cells - start, 0)) * n_azimuth)
+    rgb = np.empty(tuple(shape) + (3,), dtype=dtype)
+    cl.enqueue_copy(q, rgb, plan.out)  # blocking: the one pass over the table
+    return rgb
+
+
+def _tabulate_iso_scalar(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
+    """The fallback for models without the grid interface: one launch per rotation over kescl_brdf."""
+    import pyopencl as cl
+
+    from kescl.cl.context import get_context, get_queue
+
     az = azimuth_angles(n_azimuth)
     # cos(theta_i), cos(theta_o) per cell in float64: see tabulate_iso in drivers.cl
     i, j, k, valid, cells, cos_i, cos_o = _grid(tuple(shape), model.iso_mirror_symmetric)
     th, td, pd = geo.merl_bin_centers(shape)
 
     ctx, q = get_context(), get_queue()
-    prog = program_for(model, precision == "float64")
     mf = cl.mem_flags
-    to_dev = lambda a, t=dtype: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
+    to_dev = lambda a, t=dtype: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
                                           hostbuf=np.ascontiguousarray(a, dtype=t))
     axes = [to_dev(f(a)) for a in (th, td, pd) for f in (np.sin, np.cos)]
     pbuf = to_dev(model.pack())
     weight = dtype(1.0 / n_azimuth)
-    kern = cl.Kernel(prog, "tabulate_iso")
+    kern = _kernel(prog, "tabulate_iso")
 
     out = np.zeros((len(cells), 3), dtype=dtype)
-    chunks = range(0, len(cells), CELLS_PER_LAUNCH)
-    with progress(total=len(cells) * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
-                  unit_scale=True, enabled=show_progress) as bar:
-        for start in chunks:
-            part = cells[start:start + CELLS_PER_LAUNCH]
-            cbuf = to_dev(part, np.uint32)
-            cib = to_dev(cos_i[start:start + CELLS_PER_LAUNCH])
-            cob = to_dev(cos_o[start:start + CELLS_PER_LAUNCH])
-            acc = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
-                            hostbuf=np.zeros((len(part), 3), dtype=dtype))
-            for a in az:
-                kern(q, (len(part),), None, cbuf, cib, cob, *axes, dtype(np.sin(a)), dtype(np.cos(a)),
-                     weight, pbuf, acc)
-                q.finish()
-                bar.update(len(part))
-            cl.enqueue_copy(q, out[start:start + len(part)], acc)
+    for start in range(0, len(cells), CELLS_PER_LAUNCH):
+        part = cells[start:start + CELLS_PER_LAUNCH]
+        cbuf = to_dev(part, np.uint32)
+        cib = to_dev(cos_i[start:start + CELLS_PER_LAUNCH])
+        cob = to_dev(cos_o[start:start + CELLS_PER_LAUNCH])
+        acc = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
+                        hostbuf=np.zeros((len(part), 3), dtype=dtype))
+        for a in az:
+            kern(q, (len(part),), None, cbuf, cib, cob, *axes, dtype(np.sin(a)), dtype(np.cos(a)),
+                 weight, pbuf, acc)
+            q.finish()
+            bar.update(len(part))
+        cl.enqueue_copy(q, out[start:start + len(part)], acc)
 
-    check_table_values(out, model)  # the computed cells; the rest is copies and zeros
-    rgb = np.zeros(shape + (3,), dtype=np.float64)
+    rgb = np.zeros(tuple(shape) + (3,), dtype=dtype)
     rgb[i, j, k] = out
     _fill_mirror(rgb, model)
     rgb[~valid] = 0.0
-    meta = {"model": model.name, "n_azimuth": n_azimuth, "precision": precision,
+    return rgb
+
+
+def tabulate_iso(model: Model, n_azimuth: int | None = None, precision: str = "float32",
+                 shape=geo.MERL_SHAPE, show_progress: bool = True) -> IsoTable:
+    """The model's isotropic MERL table (rgb in the kernel's precision), computed by OpenCL.
+
+    ``n_azimuth`` None picks the rotation count from the model's lobe
+    (:func:`rotations_for`); the count used is in ``meta["n_azimuth"]``.
+    """
+    from kescl.cl.context import program_for
+    from kescl.progress import progress
+
+    dtype = np.float64 if precision == "float64" else np.float32
+    rule = "given" if n_azimuth is not None else rotation_rule(model)
+    n_azimuth = rotations_for(model) if n_azimuth is None else n_azimuth
+    azimuth_angles(n_azimuth)  # validates the count
+    shape = tuple(int(n) for n in shape)
+    prog = program_for(model, precision == "float64")
+    n_cells = len(_grid(shape, model.iso_mirror_symmetric)[0])
+    with progress(total=n_cells * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
+                  unit_scale=True, enabled=show_progress) as bar:
+        path = _tabulate_iso_grid if grid_kernels(prog) else _tabulate_iso_scalar
+        rgb = path(model, prog, n_azimuth, dtype, shape, bar)
+    check_table_values(rgb, model)
+    meta = {"model": model.name, "n_azimuth": n_azimuth, "azimuth_rule": rule, "precision": precision,
             "phi_d_folded": model.iso_mirror_symmetric}
-    return IsoTable(rgb=rgb, valid=valid.copy(), meta=meta)
+    return IsoTable(rgb=rgb, valid=_grid(shape, model.iso_mirror_symmetric)[3].copy(), meta=meta)
+
+
+def tabulate_iso_batch(models, n_azimuth: int | None = None, precision: str = "float32",
+                       shape=geo.MERL_SHAPE) -> list[IsoTable]:
+    """Tables of many models (a bake of many materials): the device buffers of the grid,
+    the rotations and the compiled programs are made once and shared by every model."""
+    return [tabulate_iso(m, n_azimuth, precision, shape, show_progress=False) for m in models]
 
 
 def cell_directions(i, j, k, az, shape=geo.MERL_SHAPE):

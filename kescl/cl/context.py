@@ -83,7 +83,10 @@ def program_for(model, double: bool, extra: tuple[str, ...] = ()):
 @functools.lru_cache(maxsize=None)
 def build_program(model_file: str, double: bool, headers: tuple[str, ...] = (),
                   extra: tuple[str, ...] = (), defines: tuple[str, ...] = ()):
-    """Build common.h + headers + kernels/<model_file> + drivers.cl (+ extra sources).
+    """Build common.h + grid.h + headers + kernels/<model_file> + drivers.cl (+ extra sources).
+
+    grid.h (the optional per-cell table interface) comes with every program, so
+    a model file adopts it by defining KESCL_GRID and its three functions alone.
 
     Sources are concatenated on the host (no #include) so PoCL's cache key is
     the full text. Model parameters are kernel arguments, never defines, so one
@@ -95,7 +98,7 @@ def build_program(model_file: str, double: bool, headers: tuple[str, ...] = (),
         raise KesclError("the OpenCL device has no float64 support, which fitting needs; "
                          f"{_INSTALL_HINT}.")
     parts = ["#define KESCL_DOUBLE 1\n" if double else "", *(f"#define {d} 1\n" for d in defines),
-             kernel_source("common.h"), *map(kernel_source, headers),
+             kernel_source("common.h"), kernel_source("grid.h"), *map(kernel_source, headers),
              kernel_source(model_file), kernel_source("drivers.cl")]
     parts += [kernel_source(x) for x in extra]
     src = "\n".join(parts)

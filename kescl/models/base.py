@@ -115,6 +115,12 @@ class Model:
     reciprocal: ClassVar[bool] = True            # f(wi, wo) = f(wo, wi)
     two_fold_symmetric: ClassVar[bool] = True    # unchanged by a half turn about the normal
 
+    def lobe_azimuth_width(self) -> float | None:
+        """The specular lobe's narrowest relative width in the fabric rotation phi_h
+        (1 for an isotropic lobe), from which the isotropic table picks its rotation
+        count (kescl.tabulate.rotations_for); None: no rule, the default count."""
+        return None
+
     @property
     def iso_mirror_symmetric(self) -> bool:
         """True when the rotation-averaged (isotropic) table is even in phi_d.

@@ -55,3 +55,8 @@ class GGXAniso(Model):
     @property
     def mirror_symmetric(self) -> bool:
         return True
+
+    def lobe_azimuth_width(self) -> float:
+        """D's lobe in phi_h at grazing h is alpha_lo / alpha_hi wide."""
+        ax, ay = self.params["alpha_x"], self.params["alpha_y"]
+        return min(ax, ay) / max(ax, ay)

@@ -33,6 +33,7 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.models.base import Model
+from kescl.tabulate import GRID_VW, grid_kernels, grid_planes, padded
 
 # MoonRay's default anisotropic table (AnisotropicBsdfTable(reciprocal = true)).
 MOONRAY_SHAPE = (90, 360, 90, 180)
@@ -168,13 +169,22 @@ class SlabEvaluator:
         self.theta_h, phi_h, theta_d, phi_d = aniso_bin_centers(shape, reciprocal)
         self.theta_d, self.phi_d_computed = theta_d, phi_d[: self.plan.phi_d_computed]
         self.ctx, self.q = get_context(), get_queue()
-        self.kernel = cl.Kernel(program_for(type(model), precision == "float64"), "tabulate_aniso")
+        prog = program_for(type(model), precision == "float64")
+        self.grid = grid_kernels(prog)  # the per-cell interface, else kescl_brdf per cell
+        self.kernel = cl.Kernel(prog, "tabulate_aniso_grid" if self.grid else "tabulate_aniso")
         mf = cl.mem_flags
         self._to_dev = lambda a, t=self.dtype: cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
                                                          hostbuf=np.ascontiguousarray(a, dtype=t))
         ph = phi_h[self.plan.computed]
-        self.axes = [self._to_dev(f(a)) for a in (ph, theta_d, self.phi_d_computed)
-                     for f in (np.sin, np.cos)]
+        if self.grid:
+            self.axes = [self._to_dev(f(ph)) for f in (np.cos, np.sin)]
+            # one geometry and destination buffer for every slab (the largest pair list)
+            n_max = len(theta_d) * len(self.phi_d_computed) + GRID_VW
+            self.geom_dev = cl.Buffer(self.ctx, mf.READ_ONLY, 10 * n_max * np.dtype(self.dtype).itemsize)
+            self.dest_dev = cl.Buffer(self.ctx, mf.READ_ONLY, n_max * 4)
+        else:
+            self.axes = [self._to_dev(f(a)) for a in (ph, theta_d, self.phi_d_computed)
+                         for f in (np.sin, np.cos)]
         self.pbuf = self._to_dev(model.pack())
         n_k = len(self.plan.computed)
         self.block_host = np.empty((n_k, shape[2], shape[3], 3), dtype=self.dtype)
@@ -195,7 +205,9 @@ class SlabEvaluator:
         n_k = len(self.plan.computed)
         cl.enqueue_fill_buffer(self.q, self.block_dev, self.dtype(0), 0, self.block_host.nbytes)
         j, m = self.pairs(i)
-        if len(j):
+        if len(j) and self.grid:
+            self._grid_block(i, j, m)
+        elif len(j):
             n_pad = -(-len(j) // PAIR_PAD) * PAIR_PAD
             pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n_pad - len(a))])
             th = self.theta_h[i]
@@ -213,6 +225,20 @@ class SlabEvaluator:
             block[:, :, self.plan.phi_d_computed:] = block[:, :, : self.plan.phi_d_computed]
         check_block(block, i, self.model)
         return block
+
+    def _grid_block(self, i: int, j: np.ndarray, m: np.ndarray) -> None:
+        """Slab i on the grid kernel: each pair's invariants once, then every computed phi_h bin."""
+        import pyopencl as cl
+
+        _, _, n_td, n_pd = self.shape
+        geom = padded(grid_planes(np.full(len(j), self.theta_h[i]), self.theta_d[j],
+                                  self.phi_d_computed[m]), GRID_VW).astype(self.dtype)
+        dest = padded((j * n_pd + m).astype(np.uint32), GRID_VW)
+        cl.enqueue_copy(self.q, self.geom_dev, geom)
+        cl.enqueue_copy(self.q, self.dest_dev, dest)
+        self.kernel(self.q, (geom.shape[1] // GRID_VW,), None, self.geom_dev, np.uint32(geom.shape[1]),
+                    self.dest_dev, *self.axes, np.uint32(len(self.plan.computed)), np.uint32(n_td * n_pd),
+                    self.pbuf, self.block_dev)
 
     def bins(self, block: np.ndarray) -> Iterator[np.ndarray]:
         """The slab's phi_h bins in order, each (n_td, n_pd, 3), from its computed block."""

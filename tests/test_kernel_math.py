@@ -28,7 +28,18 @@ __kernel void t_polar_angle(__global const REAL* r, __global const REAL* z, __gl
 { const size_t g = get_global_id(0); out[g] = k_polar_angle(r[g], z[g]); }
 __kernel void t_fresnel(__global const REAL* c, __global const REAL* eta, __global REAL* out)
 { const size_t g = get_global_id(0); out[g] = k_fresnel_dielectric(c[g], eta[g]); }
+/* grid.h's vector twins, GRID_VW lanes per work-item */
+__kernel void t_vexp(__global const REAL* x, __global REAL* out)
+{ const size_t g = get_global_id(0); ((__global VREAL*)out)[g] = kv_exp(((__global const VREAL*)x)[g]); }
+__kernel void t_vlog(__global const REAL* x, __global REAL* out)
+{ const size_t g = get_global_id(0); ((__global VREAL*)out)[g] = kv_log(((__global const VREAL*)x)[g]); }
+__kernel void t_vfresnel(__global const REAL* c, __global const REAL* eta, __global REAL* out)
+{ const size_t g = get_global_id(0);
+  ((__global VREAL*)out)[g] = kv_fresnel_dielectric(((__global const VREAL*)c)[g], eta[0]); }
+__kernel void t_vsqrt(__global const REAL* x, __global REAL* out)
+{ const size_t g = get_global_id(0); ((__global VREAL*)out)[g] = KV_SQRT(((__global const VREAL*)x)[g]); }
 """
+VW = 16  # GRID_VW
 
 N = 200_000
 
@@ -45,7 +56,8 @@ class MathKernels:
         if self.double and not device_supports_double():
             pytest.skip("the OpenCL device has no float64")
         self.dtype = np.float64 if self.double else np.float32
-        src = ("#define KESCL_DOUBLE 1\n" if self.double else "") + kernel_source("common.h") + TEST_KERNELS
+        src = (("#define KESCL_DOUBLE 1\n" if self.double else "") + kernel_source("common.h")
+               + kernel_source("grid.h") + TEST_KERNELS)
         self.program = cl.Program(get_context(), src).build(options=["-cl-std=CL1.2"])
 
     def exact_input(self, a) -> np.ndarray:
@@ -63,7 +75,8 @@ class MathKernels:
                           hostbuf=np.ascontiguousarray(a, dtype=self.dtype)) for a in args]
         out = np.empty(len(args[0]), dtype=self.dtype)
         obuf = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
-        cl.Kernel(self.program, name)(q, (len(out),), None, *bufs, obuf)
+        lanes = VW if name.startswith("t_v") else 1
+        cl.Kernel(self.program, name)(q, (len(out) // lanes,), None, *bufs, obuf)
         cl.enqueue_copy(q, out, obuf)
         return out.astype(np.float64)
 
@@ -153,3 +166,17 @@ def test_fresnel_matches_numpy_reference(km, seeded_rng):
     rel = err / ref
     assert rel.max() <= bound(km, 1e-13, 2e-5), f"max rel {rel.max():.3g}"
     assert np.all(got <= 1.0) and np.all(got >= 0.0)
+
+
+def test_vector_twins_equal_the_scalar_helpers(km, seeded_rng):
+    """kv_exp, kv_log, kv_fresnel_dielectric and KV_SQRT (grid.h) lane by lane against
+    common.h's helpers: the same operations, so within an ulp (FMA contraction may differ)."""
+    x = km.exact_input(seeded_rng.uniform(-80.0, 40.0, N))
+    tol = 2.0 * np.finfo(km.dtype).eps
+    np.testing.assert_allclose(km("t_vexp", x), km("t_exp", x), rtol=tol, atol=0)
+    y = km.exact_input(10.0 ** seeded_rng.uniform(-30.0, 30.0, N))
+    np.testing.assert_allclose(km("t_vlog", y), km("t_log", y), rtol=tol, atol=tol)
+    np.testing.assert_array_equal(km("t_vsqrt", y), km.exact_input(np.sqrt(y)))  # correctly rounded
+    c = km.exact_input(seeded_rng.uniform(0.0, 1.0, N))
+    eta = np.full(N, km.exact_input(1.57))
+    np.testing.assert_allclose(km("t_vfresnel", c, eta), km("t_fresnel", c, eta), rtol=4 * tol, atol=0)

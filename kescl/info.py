@@ -27,6 +27,8 @@ def describe_model(path: Path) -> str:
             text = f"{v:.6g}"
         lines.append(f"  {p.name:18s} {text:32s} {p.doc}")
     lines.append(f"  mirror-symmetric about the weft: {'yes' if m.mirror_symmetric else 'no'}")
+    from kescl.tabulate import rotation_rule, rotations_for
+    lines.append(f"  isotropic table: {rotations_for(m)} fabric rotations averaged ({rotation_rule(m)})")
     if hasattr(m, "poles"):
         poles = m.poles()
         lines.append("  KES poles (interpolant capped by pole_cap): "
@@ -91,6 +93,8 @@ def describe_exr(path: Path) -> str:
              f"  dimensions ({', '.join(header['kescl:axes'])}): {t.shape}"]
     if header.get("kescl:source"):
         lines.append(f"  source: {header['kescl:source']}")
+    if header.get("kescl:azimuths"):
+        lines.append(f"  fabric rotations averaged: {header['kescl:azimuths']}")
     if rgb is None:
         rgb = np.asarray(t.rgb).transpose(0, 2, 3, 1, 4)[t.valid].reshape(-1, 3)
     return "\n".join(lines + _channel_lines(rgb))

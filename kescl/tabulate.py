@@ -46,23 +46,25 @@ class IsoTable:
 
 # Rotations from the lobe (rotations_for): the midpoint rule over the rotation
 # converges like exp(-c N w) for a lobe of relative width w in phi_h, so N is
-# proportional to 1 / w; ROTATIONS_PER_WIDTH is set by the study in
-# BENCHMARKS.md (examples/azimuth_convergence.py) so that every table is within
-# float32 rounding of the converged average.
-ROTATIONS_PER_WIDTH = 10.0
+# proportional to 1 / w. The study in BENCHMARKS.md (kescl.bench_rotations)
+# found every case within float32 rounding (~1e-6) of the converged average
+# from N w = 8.5-10.2 on; ROTATIONS_PER_WIDTH keeps a margin over that.
+ROTATIONS_PER_WIDTH = 12.0
+AZIMUTH_STEP = 32  # counts are multiples of this
 MIN_AZIMUTHS = 32
 MAX_AZIMUTHS = 8192
 
 
 def rotations_for(model: Model) -> int:
-    """The rotation count of the model's isotropic table: from its lobe's width in phi_h
-    (Model.lobe_azimuth_width), a power of two in [MIN_AZIMUTHS, MAX_AZIMUTHS];
-    DEFAULT_AZIMUTHS for a model that does not state its width."""
+    """The rotation count of the model's isotropic table: ROTATIONS_PER_WIDTH over its
+    lobe's width in phi_h (Model.lobe_azimuth_width), rounded up to a multiple of
+    AZIMUTH_STEP within [MIN_AZIMUTHS, MAX_AZIMUTHS]; DEFAULT_AZIMUTHS for a model
+    that does not state its width."""
     width = model.lobe_azimuth_width()
     if width is None:
         return DEFAULT_AZIMUTHS
-    n = ROTATIONS_PER_WIDTH / max(width, 1e-12)
-    return int(min(max(2 ** int(np.ceil(np.log2(max(n, 1.0)))), MIN_AZIMUTHS), MAX_AZIMUTHS))
+    n = int(np.ceil(ROTATIONS_PER_WIDTH / max(width, 1e-12) / AZIMUTH_STEP)) * AZIMUTH_STEP
+    return int(min(max(n, MIN_AZIMUTHS), MAX_AZIMUTHS))
 
 
 def rotation_rule(model: Model) -> str:

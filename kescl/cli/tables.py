@@ -31,8 +31,9 @@ def exr_options(command):
 @click.option("--shape", default=None,
               help="Resolution: N_TH,N_TD,N_PD (isotropic; default 90,90,180) or "
                    "N_TH,N_PH,N_TD,N_PD (anisotropic; default MoonRay's 90,360,90,180).")
-@click.option("--azimuths", default=DEFAULT_AZIMUTHS, show_default=True, type=int,
-              help="Fabric rotations averaged over [0, 180) deg to make an anisotropic model isotropic.")
+@click.option("--azimuths", default=None, type=int,
+              help="Fabric rotations averaged over [0, 180) deg to make an anisotropic model isotropic "
+                   "(default: as many as the model's lobe needs; `kescl info MODEL` says how many).")
 @click.option("--precision", type=click.Choice(["float32", "float64"]), default="float32",
               show_default=True, help="Kernel precision.")
 @click.option("--non-reciprocal", is_flag=True,

@@ -179,14 +179,13 @@ def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, sh
     from kescl.io.aniso import write_aniso
     from kescl.io.exr import write_exr_table
     from kescl.io.merl import write_merl
-    from kescl.tabulate import DEFAULT_AZIMUTHS, tabulate_iso
+    from kescl.tabulate import tabulate_iso
     from kescl.tabulate_aniso import MOONRAY_SHAPE, symmetry_savings, tabulate_aniso
 
     fmt = fmt or format_of(path)
     if fmt not in TABULATE_FORMATS:
         raise KesclError(f"tabulate writes {', '.join(TABULATE_FORMATS)}, not '{fmt}'.")
-    azimuths = azimuths or DEFAULT_AZIMUTHS
-    if fmt in ("merl", "exr"):
+    if fmt in ("merl", "exr"):  # azimuths None: the count the model's lobe needs
         table = tabulate_iso(model, azimuths, precision, shape=tuple(shape or geo.MERL_SHAPE),
                              show_progress=show_progress)
         if fmt == "merl":
@@ -194,7 +193,7 @@ def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, sh
         else:
             write_exr_table(path, table, pixel_type, compression)
         return (f"wrote {path} ({fmt}, isotropic {'x'.join(map(str, table.shape))}, "
-                f"{int(table.valid.sum()):,} cells above the horizon, {azimuths} rotations averaged)")
+                f"{int(table.valid.sum()):,} cells above the horizon, {table.meta['n_azimuth']} rotations averaged)")
     shape = tuple(shape or MOONRAY_SHAPE)
     if fmt == "aniso":
         stats = write_aniso(path, model, shape, reciprocal, precision, show_progress)

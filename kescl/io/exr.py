@@ -116,6 +116,8 @@ def table_header(table, pixel_type: str = "float", compression: str = "zip") -> 
     source = table.meta.get("model") or table.meta.get("source")
     if source:
         header["kescl:source"] = str(source)
+    if table.meta.get("n_azimuth"):  # an isotropic table's rotation average (provenance)
+        header["kescl:azimuths"] = int(table.meta["n_azimuth"])
     header["comment"] = (f"kescl {kind} BRDF table {'x'.join(map(str, table.shape))} "
                          f"({', '.join(axes)}), RGB in 1/sr; see the kescl:* attributes")
     return header

@@ -77,6 +77,6 @@ class AshikhminShirley(Model):
         return True  # f depends on h_y only through h_y^2
 
     def lobe_azimuth_width(self) -> float:
-        """h_z^(nu cos^2 + nv sin^2) is Ward's lobe with alpha^2 ~ 2 / n (the same rule)."""
+        """h_z^(nu cos^2 + nv sin^2) is Ward's lobe with alpha^2 ~ 2 / (n + 1): the same rule."""
         nu, nv = self.params["nu"], self.params["nv"]
-        return float(np.sqrt((min(nu, nv) + 1.0) / (max(nu, nv) + 1.0)) / np.sqrt(np.log(1e6)))
+        return float(0.5 * np.sqrt((min(nu, nv) + 1.0) / (max(nu, nv) + 1.0)))

@@ -50,8 +50,8 @@ class WardAniso(Model):
         return True  # f depends on h_y only through h_y^2
 
     def lobe_azimuth_width(self) -> float:
-        """exp(-tan^2 theta_h (cos^2/ax^2 + sin^2/ay^2)): alpha_lo / alpha_hi at the theta_h
-        where the lobe has fallen by e^-1, narrower further out (hence the square root factor:
-        at 1e-6 of the peak tan^2 theta_h / alpha_hi^2 = ln 1e6)."""
+        """exp(-tan^2 theta_h (cos^2/ax^2 + sin^2/ay^2)) narrows in phi_h as theta_h grows:
+        alpha_lo / alpha_hi where it has fallen by e^-1, half that (measured) by the
+        cells still above 1e-6 of the peak."""
         ax, ay = self.params["alpha_x"], self.params["alpha_y"]
-        return min(ax, ay) / max(ax, ay) / np.sqrt(np.log(1e6))
+        return 0.5 * min(ax, ay) / max(ax, ay)

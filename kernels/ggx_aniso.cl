@@ -29,8 +29,11 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
  * diffuse term and the colours are per cell. With a_lo <= a_hi the smaller
  * and larger of ax, ay, and w_hi the rotated component of w along the
  * rougher axis, ax^2 wx^2 + ay^2 wy^2 = a_lo^2 |w_xy|^2 + (a_hi^2 - a_lo^2) w_hi^2:
- * every term positive (no cancellation) and |w_xy|^2 rotation-invariant.
- * Per rotation: 15 flops, 2 square roots, 1 division. */
+ * every term positive (no cancellation) and |w_xy|^2 rotation-invariant; the
+ * cell's in-plane components come scaled by sqrt(a_hi^2 - a_lo^2). On the grid
+ * q >= 1 (alpha <= 1) and co S_i + ci S_o >= 2 ci co > 0, so the reciprocal
+ * needs no floor. Per rotation: 13 flops and 3 sqrt/div, the latter on the
+ * FMA units (kv_sqrt_pos, kv_rcp_pos: 10 more flops and 3 estimates). */
 #define KESCL_GRID 1
 #define GRID_TERMS 1
 
@@ -38,9 +41,10 @@ typedef struct { VREAL ix, iy, ox, oy, ci, co, pi, po, st2, ct2, F; } grid_cell_
 
 KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p)
 {
-    const REAL lo2 = k_min(p[0] * p[0], p[1] * p[1]);
+    const REAL ax2 = p[0] * p[0], ay2 = p[1] * p[1];
+    const REAL lo2 = k_min(ax2, ay2), d = K_SQRT(k_max(ax2, ay2) - lo2);
     grid_cell_t c;
-    c.ix = in->ix; c.iy = in->iy; c.ox = in->ox; c.oy = in->oy;
+    c.ix = d * in->ix; c.iy = d * in->iy; c.ox = d * in->ox; c.oy = d * in->oy;
     c.ci = in->ci; c.co = in->co;
     c.pi = in->ci * in->ci + lo2 * (in->ix * in->ix + in->iy * in->iy);
     c.po = in->co * in->co + lo2 * (in->ox * in->ox + in->oy * in->oy);
@@ -52,16 +56,15 @@ KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict
 
 KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
 {
-    const REAL ax2 = p[0] * p[0], ay2 = p[1] * p[1];
-    const int x_lo = ax2 <= ay2;
+    const REAL iax2 = R(1.0) / (p[0] * p[0]), iay2 = R(1.0) / (p[1] * p[1]);  /* uniform: hoisted */
+    const int x_lo = p[0] <= p[1];
     /* w_hi = s1 wx0 + c1 wy0: the rotated y component when ax is the smaller, else x */
     const REAL s1 = x_lo ? sa : ca, c1 = x_lo ? ca : -sa;
-    const REAL dA = x_lo ? ay2 - ax2 : ax2 - ay2;
-    const REAL Q = ca * ca / ax2 + sa * sa / ay2;          /* uniform per rotation */
+    const REAL Q = ca * ca * iax2 + sa * sa * iay2;          /* uniform per rotation */
     const VREAL wi = s1 * c->ix + c1 * c->iy, wo = s1 * c->ox + c1 * c->oy;
-    const VREAL si = KV_SQRT(c->pi + dA * wi * wi), so = KV_SQRT(c->po + dA * wo * wo);
+    const VREAL si = kv_sqrt_pos(wi * wi + c->pi), so = kv_sqrt_pos(wo * wo + c->po);
     const VREAL q = c->st2 * Q + c->ct2;
-    t[0] = R(1.0) / kv_max(q * q * (c->co * si + c->ci * so), (VREAL)K_TINY);
+    t[0] = kv_rcp_pos(q * q * (c->co * si + c->ci * so));
 }
 
 KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)

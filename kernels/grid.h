@@ -59,6 +59,28 @@ KINLINE VREAL kv_sqrt_pd(VREAL x)
 #define KV_SQRT(x) sqrt(x)
 #endif
 
+/* Square root and reciprocal of x > 0 on the FMA units, which here have
+ * about 24x the divider's throughput (BENCHMARKS.md, the machine's ceiling):
+ * AVX-512's 14-bit estimates refined by one Newton step, relative error
+ * <= 1.2e-7 (measured 6.3e-8; tests/test_kernel_math.py). Exact elsewhere, and in float64.
+ * For hot loops whose accuracy budget allows it; x must be positive and finite. */
+#if defined(__AVX512F__) && !defined(KESCL_DOUBLE)
+KINLINE VREAL kv_sqrt_pos(VREAL x)
+{
+    const VREAL y = __builtin_ia32_rsqrt14ps512_mask(x, x, (ushort)0xffff);  /* ~ 1/sqrt(x) */
+    const VREAL s = x * y;                                                    /* ~ sqrt(x) */
+    return s + (R(0.5) * y) * (x - s * s);        /* Newton on s^2 = x: error squared */
+}
+KINLINE VREAL kv_rcp_pos(VREAL x)
+{
+    const VREAL y = __builtin_ia32_rcp14ps512_mask(x, x, (ushort)0xffff);    /* ~ 1/x */
+    return y + y * (R(1.0) - x * y);             /* Newton on x y = 1 */
+}
+#else
+KINLINE VREAL kv_sqrt_pos(VREAL x) { return KV_SQRT(x); }
+KINLINE VREAL kv_rcp_pos(VREAL x) { return R(1.0) / x; }
+#endif
+
 /* Selects, not the clamp/fmax builtins: PoCL 3.0 leaves builtins as calls. */
 KINLINE VREAL kv_max(VREAL a, VREAL b) { return a > b ? a : b; }
 KINLINE VREAL kv_min(VREAL a, VREAL b) { return a < b ? a : b; }

@@ -204,31 +204,53 @@ def _kernel(prog, name: str):
     return cl.Kernel(prog, name)
 
 
+class IsoGridJob:
+    """One model's isotropic table on the grid kernel, its launches and its read-back
+    apart (so benchmarks can time the kernel alone). Set-up is a parameter upload:
+    the grid, the rotations and the program are cached per process."""
+
+    def __init__(self, model: Model, prog, n_azimuth: int, dtype, shape):
+        import pyopencl as cl
+
+        from kescl.cl.context import get_context, get_queue
+
+        self.q, self.dtype, self.shape, self.n_azimuth = get_queue(), dtype, tuple(shape), n_azimuth
+        self.plan = _iso_grid_plan(self.shape, model.iso_mirror_symmetric, np.dtype(dtype).str)
+        self.rotations = _rotation_buffers(n_azimuth, np.dtype(dtype).str)
+        self.pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                              hostbuf=np.ascontiguousarray(model.pack(), dtype=dtype))
+        self.kernel = _kernel(prog, "tabulate_iso_grid")
+        # Partial sums over blocks of ~sqrt(n) rotations: float32 rounding then grows as 2 sqrt(n).
+        self.block = max(1, int(np.ceil(np.sqrt(n_azimuth))))
+
+    def run_kernel(self, bar=None, step: int = CELLS_PER_LAUNCH // 4) -> None:
+        """Every cell, all rotations, into the device table (a few launches, for the progress bar)."""
+        plan = self.plan
+        step = max(GRID_VW, step // GRID_VW * GRID_VW)
+        for start in range(0, plan.n_pad, step):
+            count = min(step, plan.n_pad - start)
+            self.kernel(self.q, (count // GRID_VW,), None, plan.geom, np.uint32(plan.n_pad), plan.dest,
+                        plan.dest2, *self.rotations, np.uint32(self.n_azimuth), np.uint32(self.block),
+                        self.pbuf, plan.out, global_offset=(start // GRID_VW,))
+            if bar is not None:
+                self.q.finish()
+                bar.update(min(count, max(plan.n_cells - start, 0)) * self.n_azimuth)
+        self.q.finish()
+
+    def read(self) -> np.ndarray:
+        """The table (n_th, n_td, n_pd, 3): one pass, device to a new host array."""
+        import pyopencl as cl
+
+        rgb = np.empty(self.shape + (3,), dtype=self.dtype)
+        cl.enqueue_copy(self.q, rgb, self.plan.out)  # blocking
+        return rgb
+
+
 def _tabulate_iso_grid(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
-    """The grid path: one launch (a few, for the progress bar), the table assembled on the device."""
-    import pyopencl as cl
-
-    from kescl.cl.context import get_context, get_queue
-
-    q = get_queue()
-    plan = _iso_grid_plan(tuple(shape), model.iso_mirror_symmetric, np.dtype(dtype).str)
-    cos_az, sin_az = _rotation_buffers(n_azimuth, np.dtype(dtype).str)
-    pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                     hostbuf=np.ascontiguousarray(model.pack(), dtype=dtype))
-    kern = _kernel(prog, "tabulate_iso_grid")
-    # Partial sums over blocks of ~sqrt(n) rotations: float32 rounding then grows as 2 sqrt(n).
-    block = max(1, int(np.ceil(np.sqrt(n_azimuth))))
-    step = max(GRID_VW, CELLS_PER_LAUNCH // 4 // GRID_VW * GRID_VW)
-    for start in range(0, plan.n_pad, step):
-        count = min(step, plan.n_pad - start)
-        kern(q, (count // GRID_VW,), None, plan.geom, np.uint32(plan.n_pad), plan.dest, plan.dest2,
-             cos_az, sin_az, np.uint32(n_azimuth), np.uint32(block), pbuf, plan.out,
-             global_offset=(start // GRID_VW,))
-        q.finish()
-        bar.update(min(count, max(plan.n_cells - start, 0)) * n_azimuth)
-    rgb = np.empty(tuple(shape) + (3,), dtype=dtype)
-    cl.enqueue_copy(q, rgb, plan.out)  # blocking: the one pass over the table
-    return rgb
+    """The grid path: the table assembled on the device, read back in one pass."""
+    job = IsoGridJob(model, prog, n_azimuth, dtype, shape)
+    job.run_kernel(bar)
+    return job.read()
 
 
 def _tabulate_iso_scalar(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:

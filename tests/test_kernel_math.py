@@ -36,6 +36,10 @@ __kernel void t_vlog(__global const REAL* x, __global REAL* out)
 __kernel void t_vfresnel(__global const REAL* c, __global const REAL* eta, __global REAL* out)
 { const size_t g = get_global_id(0);
   ((__global VREAL*)out)[g] = kv_fresnel_dielectric(((__global const VREAL*)c)[g], eta[0]); }
+__kernel void t_vsqrt_pos(__global const REAL* x, __global REAL* out)
+{ const size_t g = get_global_id(0); ((__global VREAL*)out)[g] = kv_sqrt_pos(((__global const VREAL*)x)[g]); }
+__kernel void t_vrcp_pos(__global const REAL* x, __global REAL* out)
+{ const size_t g = get_global_id(0); ((__global VREAL*)out)[g] = kv_rcp_pos(((__global const VREAL*)x)[g]); }
 __kernel void t_vsqrt(__global const REAL* x, __global REAL* out)
 { const size_t g = get_global_id(0); ((__global VREAL*)out)[g] = KV_SQRT(((__global const VREAL*)x)[g]); }
 """
@@ -180,3 +184,12 @@ def test_vector_twins_equal_the_scalar_helpers(km, seeded_rng):
     c = km.exact_input(seeded_rng.uniform(0.0, 1.0, N))
     eta = np.full(N, km.exact_input(1.57))
     np.testing.assert_allclose(km("t_vfresnel", c, eta), km("t_fresnel", c, eta), rtol=4 * tol, atol=0)
+
+
+def test_sqrt_and_reciprocal_on_the_fma_units(km, seeded_rng):
+    """kv_sqrt_pos, kv_rcp_pos (an estimate and one Newton step in float32) over 60 decades."""
+    x = km.exact_input(10.0 ** seeded_rng.uniform(-30.0, 30.0, N))
+    x[:3] = 1.0, 4.0, 0.25
+    for name, ref in (("t_vsqrt_pos", np.sqrt(x)), ("t_vrcp_pos", 1.0 / x)):
+        rel = np.abs(km(name, x) / ref - 1.0)
+        assert rel.max() <= bound(km, 2.3e-16, 1.2e-7), f"{name}: max rel {rel.max():.3g}"

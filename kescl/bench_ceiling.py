@@ -1,0 +1,75 @@
+"""The machine's arithmetic ceiling, measured by micro-kernels (kernels/ceiling.cl).
+
+Lane operations per second of float32 FMA, square root and division, each in
+CHAINS independent dependency chains of 16-lane vectors per work-item (so
+throughput, not latency, limits), over every core PoCL uses. Run in the same
+process as the kernels they bound: the machine is shared, so only ratios
+from one run mean anything.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import numpy as np
+
+CHAINS = 8  # independent chains per work-item (kernels/ceiling.cl)
+LANES = 16
+
+
+@functools.lru_cache(maxsize=1)
+def _program():
+    import pyopencl as cl
+
+    from kescl.cl.context import get_context, kernel_source
+
+    src = "\n".join(kernel_source(f) for f in ("common.h", "grid.h", "ceiling.cl"))
+    return cl.Program(get_context(), src).build(options=["-cl-std=CL1.2"])
+
+
+def measure_ceiling(work_items: int = 4096, iterations: int = 4096, repeats: int = 3) -> dict:
+    """{"fma_per_s", "sqrt_per_s", "div_per_s"}: lane operations per second (best of repeats)."""
+    import pyopencl as cl
+
+    from kescl.cl.context import get_context, get_queue
+
+    q = get_queue()
+    out = cl.Buffer(get_context(), cl.mem_flags.WRITE_ONLY, work_items * LANES * 4)
+    ops = work_items * LANES * CHAINS * iterations
+    rates = {}
+    for name in ("fma", "sqrt", "div"):
+        kern = cl.Kernel(_program(), f"ceiling_{name}")
+        args = (np.uint32(iterations), np.float32(0.999), np.float32(1e-3), out)
+        kern(q, (work_items,), None, np.uint32(1), *args[1:])  # compile, warm
+        q.finish()
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            kern(q, (work_items,), None, *args)
+            q.finish()
+            best = min(best, time.perf_counter() - t0)
+        rates[f"{name}_per_s"] = ops / best
+    return rates
+
+
+# Per evaluation in the rotation loop of each grid kernel (kernels/<model>.cl,
+# grid_terms plus the driver's accumulation), counted from the source: vector
+# arithmetic (an FMA counts once, as the ceiling's FMA does), and square roots
+# plus divisions. The exponentials are k_exp's 13 operations inlined.
+GRID_COUNTS = {
+    "ggx-aniso": {"flops": 15, "sqrt_div": 3},
+    "ward-aniso": {"flops": 19, "sqrt_div": 0},
+    "ashikhmin-shirley": {"flops": 18, "sqrt_div": 0},
+}
+
+
+def fraction_of_ceiling(model_name: str, evals_per_s: float, ceiling: dict) -> dict:
+    """How close a grid kernel's rate comes to the FMA and sqrt/div ceilings."""
+    c = GRID_COUNTS[model_name]
+    fma = c["flops"] * evals_per_s / ceiling["fma_per_s"]
+    per_divider = 1.0 / ceiling["sqrt_per_s"] + 1.0 / ceiling["div_per_s"]  # mean sqrt/div cost
+    sd = c["sqrt_div"] * evals_per_s * 0.5 * per_divider
+    return {"flops_per_eval": c["flops"], "sqrt_div_per_eval": c["sqrt_div"],
+            "fma_fraction": round(fma, 3), "sqrt_div_fraction": round(sd, 3),
+            "bound": "sqrt/div" if sd >= fma else "fma"}

@@ -1,0 +1,253 @@
+"""`kescl bench --peers`: kescl's MERL table job against what a user would pick instead.
+
+The job: the isotropic MERL table of ``examples/ggx-aniso.json`` (every
+above-horizon cell that symmetry leaves distinct, averaged over the fabric
+rotations), as a float32 (90, 90, 180, 3) array with the phi_d mirror filled
+and cells below the horizon 0. Contenders, timed in one process, warm (one
+untimed run each first), interleaved (round robin, best of ``repeats``):
+
+* kescl: ``tabulate_iso`` (end to end) and its grid kernel alone;
+* plain Dr.Jit (LLVM backend), written as its documentation teaches: inputs
+  evaluated once, invariants (Fresnel of cos theta_d, squares) hoisted out of
+  the rotation loop, the loop traced into one fused kernel, parameters opaque
+  so one compiled kernel serves every model; end to end adds the scatter into
+  the table and the transfer to NumPy;
+* Mitsuba 3's ``roughconductor`` (GGX, ``llvm_ad_rgb``) ``eval`` on the same
+  directions, rotated per rotation, summed in one fused kernel. Its formula
+  differs: separable Smith masking G1(wi) G1(wo) instead of the
+  height-correlated 1 / (1 + L(wi) + L(wo)); its own half vector
+  normalize(wi + wo) in float32; no diffuse term (added as rho_d / pi); eval
+  returns f cos(theta_o) (divided out). Fresnel: conductor Fresnel with k = 0,
+  which is the dielectric one;
+* NumPy: the model's float64 reference on REFERENCE_CELLS random cells,
+  scaled per evaluation (it is far too slow for the whole job).
+
+Every contender's table is compared with kescl's over the cells above 1e-6 of
+the peak. Requires the optional extra ``peers`` (mitsuba, drjit); Dr.Jit's
+LLVM backend needs a libLLVM it can load (DRJIT_LIBLLVM_PATH; LLVM 19 works,
+LLVM 15 aborts), which is looked up when the variable is unset.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import time
+
+import numpy as np
+
+from kescl import geometry as geo
+from kescl.errors import KesclError
+from kescl.models import Model
+from kescl.tabulate import (IsoGridJob, _grid, azimuth_angles, computed_cells, grid_planes,
+                            tabulate_iso, tabulate_iso_reference)
+
+FLOOR_FRACTION = 1e-6
+REFERENCE_CELLS = 4096
+LLVM_NAMES = ("LLVM-19", "LLVM.so.19", "LLVM-18", "LLVM-17", "LLVM-16")
+
+
+def _import_drjit():
+    if not os.environ.get("DRJIT_LIBLLVM_PATH"):
+        found = next((p for p in map(ctypes.util.find_library, LLVM_NAMES) if p), None)
+        if found:
+            os.environ["DRJIT_LIBLLVM_PATH"] = found
+    try:
+        import drjit as dr
+        import mitsuba as mi
+    except ImportError as exc:
+        raise KesclError(f"the peer benchmark needs Dr.Jit and Mitsuba 3 ({exc}); install them with "
+                         "`pip install 'kescl[peers]'`.") from None
+    return dr, mi
+
+
+def max_rel_diff(got: np.ndarray, ref: np.ndarray) -> float:
+    big = ref > FLOOR_FRACTION * ref.max()
+    return float((np.abs(got - ref)[big] / ref[big]).max())
+
+
+class _Geometry:
+    """The job's cells as Dr.Jit arrays (evaluated once), and their table destinations."""
+
+    def __init__(self, dr, model: Model, shape):
+        from drjit.llvm import Float, UInt32
+
+        i, j, k, *_ = _grid(shape, model.iso_mirror_symmetric)
+        th, td, pd = geo.merl_bin_centers(shape)
+        planes = grid_planes(th[i], td[j], pd[k]).astype(np.float32)
+        (self.st, self.ct, self.sd, self.cd, self.ix, self.iy, self.ci, self.ox, self.oy,
+         self.co) = [Float(p) for p in planes]
+        n_td, n_pd = shape[1], shape[2]
+        self.dest = UInt32(((i * n_td + j) * n_pd + k).astype(np.uint32))
+        mirror = n_pd - 1 - k if model.iso_mirror_symmetric else k
+        self.dest2 = UInt32(((i * n_td + j) * n_pd + mirror).astype(np.uint32))
+        self.size = int(np.prod(shape)) * 3
+        self.shape = shape
+        dr.eval(self.st, self.ct, self.sd, self.cd, self.ix, self.iy, self.ci, self.ox, self.oy,
+                self.co, self.dest, self.dest2)
+
+    def table(self, dr, rgb) -> np.ndarray:
+        """Scatter per-cell RGB into the zeroed table (and its mirror); to NumPy."""
+        from drjit.llvm import Float, UInt32
+
+        out = dr.zeros(Float, self.size)
+        for ch, v in enumerate(rgb):
+            dr.scatter(out, v, 3 * self.dest + UInt32(ch))
+            dr.scatter(out, v, 3 * self.dest2 + UInt32(ch))
+        return out.numpy().reshape(self.shape + (3,))
+
+
+class DrJitGGX:
+    """Anisotropic GGX as an expert writes it in plain Dr.Jit (same formula as kescl's)."""
+
+    name = "drjit"
+
+    def __init__(self, dr, mi, model: Model, n_azimuth: int, geom: _Geometry):
+        self.dr, self.model, self.geom = dr, model, geom
+        self.rot = [(float(np.cos(a)), float(np.sin(a))) for a in azimuth_angles(n_azimuth)]
+
+    def _specular_mean(self):
+        from drjit.llvm import Float
+
+        dr, g, p = self.dr, self.geom, self.model.params
+        ax, ay, eta = (dr.opaque(Float, float(p[n])) for n in ("alpha_x", "alpha_y", "eta"))
+        c = dr.clip(g.cd, 0.0, 1.0)  # cos(wi.h) = cos theta_d: Fresnel once per cell
+        gg = dr.sqrt(dr.maximum(eta * eta - 1.0 + c * c, 0.0))
+        a, s = gg - c, gg + c
+        N, M = c * s - 1.0, c * a + 1.0
+        F = 0.5 * a * a * (M * M + N * N) / dr.maximum(s * s * M * M, 1e-30)
+        ax2, ay2 = ax * ax, ay * ay
+        st2, ct2, ci2, co2 = g.st * g.st, g.ct * g.ct, g.ci * g.ci, g.co * g.co
+        acc = Float(0.0)
+        for ca, sa in self.rot:  # traced: one fused kernel over every rotation
+            wix, wiy = ca * g.ix - sa * g.iy, sa * g.ix + ca * g.iy
+            wox, woy = ca * g.ox - sa * g.oy, sa * g.ox + ca * g.oy
+            si = dr.sqrt(ci2 + ax2 * wix * wix + ay2 * wiy * wiy)
+            so = dr.sqrt(co2 + ax2 * wox * wox + ay2 * woy * woy)
+            q = st2 * (ca * ca / ax2 + sa * sa / ay2) + ct2
+            acc += 1.0 / dr.maximum(q * q * (g.co * si + g.ci * so), 1e-30)
+        return F * acc * (0.5 / np.pi / len(self.rot)) / (ax * ay)
+
+    def kernel(self):
+        v = self._specular_mean()
+        self.dr.eval(v)
+        self.dr.sync_thread()
+        return v
+
+    def table(self) -> np.ndarray:
+        p = self.model.params
+        s = self.kernel()
+        rgb = [float(p["diffuse"][c]) / np.pi + s * float(p["specular"][c]) for c in range(3)]
+        return self.geom.table(self.dr, rgb)
+
+
+class MitsubaGGX:
+    """Mitsuba 3's roughconductor (GGX) eval at the same rotated directions."""
+
+    name = "mitsuba3-roughconductor"
+
+    def __init__(self, dr, mi, model: Model, n_azimuth: int, geom: _Geometry):
+        p = model.params
+        self.dr, self.mi, self.model, self.geom = dr, mi, model, geom
+        self.bsdf = mi.load_dict({"type": "roughconductor", "distribution": "ggx",
+                                  "alpha_u": float(p["alpha_x"]), "alpha_v": float(p["alpha_y"]),
+                                  "eta": float(p["eta"]), "k": 0.0, "sample_visible": False})
+        self.rot = [(float(np.cos(a)), float(np.sin(a))) for a in azimuth_angles(n_azimuth)]
+
+    def kernel(self):
+        dr, mi, g = self.dr, self.mi, self.geom
+        ctx = mi.BSDFContext()
+        si = dr.zeros(mi.SurfaceInteraction3f, dr.width(g.ix))
+        acc = mi.Color3f(0.0)
+        for ca, sa in self.rot:
+            si.wi = mi.Vector3f(ca * g.ix - sa * g.iy, sa * g.ix + ca * g.iy, g.ci)
+            wo = mi.Vector3f(ca * g.ox - sa * g.oy, sa * g.ox + ca * g.oy, g.co)
+            acc += self.bsdf.eval(ctx, si, wo)
+        v = acc / (g.co * len(self.rot))  # eval is f cos(theta_o)
+        dr.eval(v)
+        dr.sync_thread()
+        return v
+
+    def table(self) -> np.ndarray:
+        p = self.model.params
+        v = self.kernel()
+        rgb = [float(p["diffuse"][c]) / np.pi + v[c] * float(p["specular"][c]) for c in range(3)]
+        return self.geom.table(self.dr, rgb)
+
+
+class Kescl:
+    name = "kescl"
+
+    def __init__(self, model: Model, n_azimuth: int, shape):
+        from kescl.cl.context import program_for
+
+        self.model, self.n_azimuth, self.shape = model, n_azimuth, shape
+        self.job = IsoGridJob(model, program_for(model, False), n_azimuth, np.float32, shape)
+
+    def kernel(self):
+        self.job.run_kernel(step=1 << 30)  # one launch
+
+    def table(self) -> np.ndarray:
+        return tabulate_iso(self.model, self.n_azimuth, shape=self.shape, show_progress=False).rgb
+
+
+def _timed(fn, repeats_done: list) -> None:
+    t0 = time.perf_counter()
+    fn()
+    repeats_done.append(time.perf_counter() - t0)
+
+
+def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: int = 5,
+                shape=geo.MERL_SHAPE, seed: int = 0):
+    """Yield one JSON-ready dict per contender, then a summary line with the ratios."""
+    if model.name != "ggx-aniso":
+        raise KesclError(f"the peer benchmark has Dr.Jit and Mitsuba versions of ggx-aniso only, "
+                         f"not '{model.name}'.")
+    dr, mi = _import_drjit()
+    mi.set_variant("llvm_ad_rgb")
+    shape = tuple(shape)
+    n_azimuth = n_azimuth or 64
+    i, j, k, _ = computed_cells(model, shape)
+    evals = len(i) * n_azimuth
+    geom = _Geometry(dr, model, shape)
+    contenders = [Kescl(model, n_azimuth, shape), DrJitGGX(dr, mi, model, n_azimuth, geom),
+                  MitsubaGGX(dr, mi, model, n_azimuth, geom)]
+    tables = {c.name: c.table() for c in contenders}  # warm-up: compile, cache, first touch
+    for c in contenders:
+        c.kernel()
+    e2e = {c.name: [] for c in contenders}
+    kern = {c.name: [] for c in contenders}
+    for _ in range(repeats):  # interleaved, so load changes hit every contender alike
+        for c in contenders:
+            _timed(c.table, e2e[c.name])
+            _timed(c.kernel, kern[c.name])
+
+    rng = np.random.default_rng(seed)
+    sel = rng.choice(len(i), size=min(REFERENCE_CELLS, len(i)), replace=False)
+    ref_times = []
+    for _ in range(max(1, repeats // 2)):
+        t0 = time.perf_counter()
+        ref = tabulate_iso_reference(model, i[sel], j[sel], k[sel], n_azimuth, shape)
+        ref_times.append(time.perf_counter() - t0)
+    numpy_rate = len(sel) * n_azimuth / min(ref_times)
+
+    base = tables["kescl"]
+    load = os.getloadavg()
+    rates = {}
+    for c in contenders:
+        t_e, t_k = min(e2e[c.name]), min(kern[c.name])
+        rates[c.name] = (evals / t_e, evals / t_k)
+        yield {"contender": c.name, "model": name, "cells": int(len(i)), "azimuths": n_azimuth,
+               "evals": int(evals), "end_to_end_s": round(t_e, 4), "end_to_end_evals_per_s": round(evals / t_e),
+               "kernel_s": round(t_k, 4), "kernel_evals_per_s": round(evals / t_k),
+               "max_rel_diff_vs_reference": max_rel_diff(tables[c.name][i[sel], j[sel], k[sel]], ref),
+               "max_rel_diff_vs_kescl": max_rel_diff(tables[c.name], base)}
+    yield {"contender": "numpy-float64-reference", "model": name, "evals_per_s": round(numpy_rate),
+           "note": f"model.reference on {len(sel)} random cells, rate per evaluation"}
+    k_e, k_k = rates["kescl"]
+    yield {"summary": name, "loadavg": [round(x, 2) for x in load], "repeats": repeats,
+           "kescl_vs_drjit_end_to_end": round(k_e / rates["drjit"][0], 2),
+           "kescl_vs_drjit_kernel": round(k_k / rates["drjit"][1], 2),
+           "kescl_vs_mitsuba_end_to_end": round(k_e / rates["mitsuba3-roughconductor"][0], 2),
+           "kescl_vs_mitsuba_kernel": round(k_k / rates["mitsuba3-roughconductor"][1], 2),
+           "kescl_vs_numpy": round(k_e / numpy_rate, 1)}

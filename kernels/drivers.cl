@@ -120,20 +120,26 @@ KINLINE grid_in_t grid_load(__global const REAL* restrict geom, size_t n_pad, si
     return in;
 }
 
-/* Store lane values of f at out[3 d] for the lanes' destinations d (scattered). */
-KINLINE void grid_store(__global REAL* restrict out, __global const uint* restrict dest, size_t g,
+/* Store lane values of f at out[3 d] for the lanes' destinations d (scattered);
+ * returns how many lanes hold a NaN, an infinity or a negative value. */
+KINLINE uint grid_store(__global REAL* restrict out, __global const uint* restrict dest, size_t g,
                         size_t base, vrgb_t f)
 {
     REAL r[GRID_VW], gr[GRID_VW], b[GRID_VW];
     *(VREAL*)r = f.r;
     *(VREAL*)gr = f.g;
     *(VREAL*)b = f.b;
+    uint bad = 0;
     for (int l = 0; l < GRID_VW; l++) {
         const size_t o = 3 * (base + dest[g + l]);
         out[o] = r[l];
         out[o + 1] = gr[l];
         out[o + 2] = b[l];
+        /* false for NaN: the comparisons catch NaN, infinity and negatives at once */
+        bad += !(r[l] >= R(0.0) && r[l] < K_HUGE && gr[l] >= R(0.0) && gr[l] < K_HUGE
+                 && b[l] >= R(0.0) && b[l] < K_HUGE);
     }
+    return bad;
 }
 
 /* The isotropic MERL average in one launch: each work-item takes GRID_VW
@@ -142,12 +148,15 @@ KINLINE void grid_store(__global REAL* restrict out, __global const uint* restri
  * `block` rotations, so float32 rounding grows as 2 sqrt(n_az), not n_az),
  * and writes RGB straight into the full table (n_th, n_td, n_pd, 3) at dest
  * and, when the phi_d axis is folded, at its mirror dest2 (else dest2 = dest).
- * Cells below the horizon are never written: the host zeroes the table once. */
+ * Cells below the horizon are never written: the host zeroes the table once.
+ * Any non-finite or negative value sets *bad (no atomics: every writer writes 1),
+ * so the host need not scan the table. */
 __kernel void tabulate_iso_grid(__global const REAL* restrict geom, const uint n_pad,
                                 __global const uint* restrict dest, __global const uint* restrict dest2,
                                 __global const REAL* restrict cos_az, __global const REAL* restrict sin_az,
                                 const uint n_az, const uint block,
-                                __global const REAL* restrict p, __global REAL* restrict out)
+                                __global const REAL* restrict p, __global REAL* restrict out,
+                                __global uint* restrict bad)
 {
     const size_t g = get_global_id(0) * GRID_VW;
     const grid_in_t in = grid_load(geom, n_pad, g);
@@ -166,7 +175,7 @@ __kernel void tabulate_iso_grid(__global const REAL* restrict geom, const uint n
     const REAL w = R(1.0) / (REAL)n_az;
     for (int m = 0; m < GRID_TERMS; m++) sum[m] *= w;
     const vrgb_t f = grid_value(sum, &cell, p);
-    grid_store(out, dest, g, 0, f);
+    if (grid_store(out, dest, g, 0, f)) *bad = 1u;
     grid_store(out, dest2, g, 0, f);
 }
 

@@ -26,11 +26,13 @@
 #define GRID_VW 16
 
 #ifdef KESCL_DOUBLE
+#define K_HUGE R(1.79769313486231570815e308)  /* the largest finite value */
 typedef double16 VREAL;
 typedef long16 VINT;
 #define VINT_OF(x) convert_long16(x)
 #define VREAL_OF(x) convert_double16(x)
 #else
+#define K_HUGE R(3.40282346638528859812e38)
 typedef float16 VREAL;
 typedef int16 VINT;
 #define VINT_OF(x) convert_int16(x)

@@ -185,7 +185,7 @@ class Kescl:
         self.job = IsoGridJob(model, program_for(model, False), n_azimuth, np.float32, shape)
 
     def kernel(self):
-        self.job.run_kernel(step=1 << 30)  # one launch
+        self.job.run_kernel()  # one launch
 
     def table(self) -> np.ndarray:
         return tabulate_iso(self.model, self.n_azimuth, shape=self.shape, show_progress=False).rgb

@@ -176,6 +176,7 @@ class _IsoGridPlan:
         self.dest, self.dest2 = up(padded(dest, GRID_VW), np.uint32), up(padded(dest2, GRID_VW), np.uint32)
         self.size = int(np.prod(shape)) * 3
         self.out = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.zeros(self.size, dtype))
+        self.bad = cl.Buffer(ctx, mf.READ_WRITE, 4)  # set by the kernel on a NaN, Inf or negative
         self.valid = valid
 
 
@@ -223,34 +224,44 @@ class IsoGridJob:
         # Partial sums over blocks of ~sqrt(n) rotations: float32 rounding then grows as 2 sqrt(n).
         self.block = max(1, int(np.ceil(np.sqrt(n_azimuth))))
 
-    def run_kernel(self, bar=None, step: int = CELLS_PER_LAUNCH // 4) -> None:
-        """Every cell, all rotations, into the device table (a few launches, for the progress bar)."""
+    def run_kernel(self, bar=None) -> None:
+        """Every cell, all rotations, into the device table: one launch, or a few to
+        move a progress bar."""
+        import pyopencl as cl
+
         plan = self.plan
-        step = max(GRID_VW, step // GRID_VW * GRID_VW)
+        cl.enqueue_fill_buffer(self.q, plan.bad, np.uint32(0), 0, 4)
+        step = plan.n_pad if bar is None else max(GRID_VW, CELLS_PER_LAUNCH // 4)
         for start in range(0, plan.n_pad, step):
             count = min(step, plan.n_pad - start)
             self.kernel(self.q, (count // GRID_VW,), None, plan.geom, np.uint32(plan.n_pad), plan.dest,
                         plan.dest2, *self.rotations, np.uint32(self.n_azimuth), np.uint32(self.block),
-                        self.pbuf, plan.out, global_offset=(start // GRID_VW,))
+                        self.pbuf, plan.out, plan.bad, global_offset=(start // GRID_VW,))
             if bar is not None:
                 self.q.finish()
                 bar.update(min(count, max(plan.n_cells - start, 0)) * self.n_azimuth)
         self.q.finish()
 
-    def read(self) -> np.ndarray:
-        """The table (n_th, n_td, n_pd, 3): one pass, device to a new host array."""
+    def read(self) -> tuple[np.ndarray, bool]:
+        """The table (n_th, n_td, n_pd, 3), one pass from the device to a new host array,
+        and whether the kernel saw a non-finite or negative value."""
         import pyopencl as cl
 
         rgb = np.empty(self.shape + (3,), dtype=self.dtype)
+        bad = np.zeros(1, np.uint32)
+        cl.enqueue_copy(self.q, bad, self.plan.bad)
         cl.enqueue_copy(self.q, rgb, self.plan.out)  # blocking
-        return rgb
+        return rgb, bool(bad[0])
 
 
 def _tabulate_iso_grid(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
-    """The grid path: the table assembled on the device, read back in one pass."""
+    """The grid path: the table assembled and checked on the device, read back in one pass."""
     job = IsoGridJob(model, prog, n_azimuth, dtype, shape)
     job.run_kernel(bar)
-    return job.read()
+    rgb, bad = job.read()
+    if bad:
+        check_table_values(rgb, model)
+    return rgb
 
 
 def _tabulate_iso_scalar(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
@@ -314,9 +325,11 @@ def tabulate_iso(model: Model, n_azimuth: int | None = None, precision: str = "f
     n_cells = len(_grid(shape, model.iso_mirror_symmetric)[0])
     with progress(total=n_cells * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
                   unit_scale=True, enabled=show_progress) as bar:
-        path = _tabulate_iso_grid if grid_kernels(prog) else _tabulate_iso_scalar
-        rgb = path(model, prog, n_azimuth, dtype, shape, bar)
-    check_table_values(rgb, model)
+        if grid_kernels(prog):
+            rgb = _tabulate_iso_grid(model, prog, n_azimuth, dtype, shape, bar if show_progress else None)
+        else:
+            rgb = _tabulate_iso_scalar(model, prog, n_azimuth, dtype, shape, bar)
+            check_table_values(rgb, model)
     meta = {"model": model.name, "n_azimuth": n_azimuth, "azimuth_rule": rule, "precision": precision,
             "phi_d_folded": model.iso_mirror_symmetric}
     return IsoTable(rgb=rgb, valid=_grid(shape, model.iso_mirror_symmetric)[3].copy(), meta=meta)

@@ -95,3 +95,18 @@ def test_whole_merl_grid_matches_reference(name, precision, bound):
                           for s in np.array_split(np.arange(len(i)), 8)])
     floor = 0.0 if precision == "float64" else 1e-6
     assert rel_err(table.rgb[i, j, k], ref, floor) < bound
+
+
+@pytest.mark.parametrize("name", ["ggx-aniso", "ward-aniso", "ashikhmin-shirley"])
+@pytest.mark.parametrize("bad", [-0.5, np.nan, np.inf])
+def test_grid_kernel_refuses_non_finite_or_negative_values(name, bad):
+    """The grid path checks its values on the device: a broken parameter vector (bypassing
+    validation, as a model bug would) must still stop the table."""
+    from kescl.errors import KesclError
+
+    model = example_model(name)
+    model.params["diffuse"] = np.array([0.1, bad, 0.1])
+    with pytest.raises(KesclError, match="non-finite or negative"):
+        tabulate_iso(model, 8, shape=SMALL, show_progress=False)
+    table = tabulate_iso(example_model(name), 8, shape=SMALL, show_progress=False)
+    assert np.all(np.isfinite(table.rgb)) and table.rgb.min() >= 0  # the flag was reset

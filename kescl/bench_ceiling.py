@@ -53,23 +53,27 @@ def measure_ceiling(work_items: int = 4096, iterations: int = 4096, repeats: int
     return rates
 
 
-# Per evaluation in the rotation loop of each grid kernel (kernels/<model>.cl,
-# grid_terms plus the driver's accumulation), counted from the source: vector
-# arithmetic (an FMA counts once, as the ceiling's FMA does), and square roots
-# plus divisions. The exponentials are k_exp's 13 operations inlined.
+# Per evaluation in the rotation loop of each grid kernel (grid_terms in
+# kernels/<model>.cl plus the driver's sum), counted from the source as vector
+# instructions per lane: an FMA counts once (as in the ceiling), so do
+# compares, selects, conversions and the AVX-512 estimates (rsqrt14, rcp14).
+# k_exp's vector twin is 19 of them. "divider" counts exact square roots and
+# divisions; GGX's three run on the FMA units instead (kv_sqrt_pos, kv_rcp_pos),
+# so "exact_divider" says what it would need without them.
 GRID_COUNTS = {
-    "ggx-aniso": {"flops": 15, "sqrt_div": 3},
-    "ward-aniso": {"flops": 19, "sqrt_div": 0},
-    "ashikhmin-shirley": {"flops": 18, "sqrt_div": 0},
+    "ggx-aniso": {"ops": 25, "divider": 0, "exact_divider": 3},
+    "ward-aniso": {"ops": 25, "divider": 0, "exact_divider": 0},
+    "ashikhmin-shirley": {"ops": 24, "divider": 0, "exact_divider": 0},
 }
 
 
 def fraction_of_ceiling(model_name: str, evals_per_s: float, ceiling: dict) -> dict:
-    """How close a grid kernel's rate comes to the FMA and sqrt/div ceilings."""
+    """How close a grid kernel's rate comes to the FMA ceiling, and what the divider allows."""
     c = GRID_COUNTS[model_name]
-    fma = c["flops"] * evals_per_s / ceiling["fma_per_s"]
-    per_divider = 1.0 / ceiling["sqrt_per_s"] + 1.0 / ceiling["div_per_s"]  # mean sqrt/div cost
-    sd = c["sqrt_div"] * evals_per_s * 0.5 * per_divider
-    return {"flops_per_eval": c["flops"], "sqrt_div_per_eval": c["sqrt_div"],
-            "fma_fraction": round(fma, 3), "sqrt_div_fraction": round(sd, 3),
-            "bound": "sqrt/div" if sd >= fma else "fma"}
+    divider_rate = 2.0 / (1.0 / ceiling["sqrt_per_s"] + 1.0 / ceiling["div_per_s"])  # sqrt/div mix
+    out = {"ops_per_eval": c["ops"], "divider_ops_per_eval": c["divider"],
+           "ceiling_evals_per_s": round(ceiling["fma_per_s"] / c["ops"]),
+           "fma_fraction": round(c["ops"] * evals_per_s / ceiling["fma_per_s"], 3)}
+    if c["exact_divider"]:
+        out["exact_sqrt_div_cap_evals_per_s"] = round(divider_rate / c["exact_divider"])
+    return out

@@ -251,3 +251,39 @@ def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: 
            "kescl_vs_mitsuba_end_to_end": round(k_e / rates["mitsuba3-roughconductor"][0], 2),
            "kescl_vs_mitsuba_kernel": round(k_k / rates["mitsuba3-roughconductor"][1], 2),
            "kescl_vs_numpy": round(k_e / numpy_rate, 1)}
+
+
+def grid_kernel_rate(model: Model, n_azimuth: int = 64, repeats: int = 5, shape=geo.MERL_SHAPE) -> float:
+    """Evaluations per second of a model's grid kernel alone on the MERL job (best of repeats)."""
+    from kescl.cl.context import program_for
+
+    job = IsoGridJob(model, program_for(model, False), n_azimuth, np.float32, tuple(shape))
+    job.run_kernel()  # compile, warm
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        job.run_kernel()
+        best = min(best, time.perf_counter() - t0)
+    return job.plan.n_cells * n_azimuth / best
+
+
+def bench_peers_command(emit, repeats: int = 5) -> None:
+    """What `kescl bench --peers` prints: the ceiling, the peers, each kernel against the ceiling."""
+    from kescl.bench_ceiling import GRID_COUNTS, fraction_of_ceiling, measure_ceiling
+    from kescl.presets import example_model
+
+    def ceiling_line(when):
+        c = measure_ceiling()
+        emit({"ceiling": when, **{k: round(v) for k, v in c.items()},
+              "loadavg": [round(x, 2) for x in os.getloadavg()]})
+        return c
+
+    before = ceiling_line("before")
+    for line in bench_peers(example_model("ggx-aniso"), "ggx-aniso", repeats=repeats):
+        emit(line)
+    rates = {name: grid_kernel_rate(example_model(name), repeats=repeats) for name in GRID_COUNTS}
+    after = ceiling_line("after")
+    ceiling = {k: max(before[k], after[k]) for k in before}  # the less loaded of the two
+    for name, rate in rates.items():
+        emit({"kernel": name, "azimuths": 64, "kernel_evals_per_s": round(rate),
+              **fraction_of_ceiling(name, rate, ceiling)})

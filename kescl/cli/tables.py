@@ -149,10 +149,17 @@ def eval_cmd(model_file, csv_path, output, precision):
               help="Time fitting instead: every --optimizer choice and scipy's least_squares on CAPTURE "
                    "(a virtual reduced full capture if bare), one JSON line each (BENCHMARKS.md).")
 @click.option("--fit-models", default="ggx-aniso", show_default=True, help="With --fit: the models to fit.")
-def bench(models, azimuths, precision, repeats, render_width, fit_capture, fit_models):
+@click.option("--peers", is_flag=True, help="Time the MERL job against plain Dr.Jit, Mitsuba 3 and NumPy "
+              "instead, with the machine's FMA and sqrt/div ceiling (needs the `peers` extra).")
+def bench(models, azimuths, precision, repeats, render_width, fit_capture, fit_models, peers):
     """Time OpenCL tabulation against the float64 NumPy reference; one JSON line per model."""
     from kescl.bench import bench_tabulation
     from kescl.presets import example_model
+
+    if peers:
+        from kescl.bench_peers import bench_peers_command
+        bench_peers_command(lambda line: (click.echo(json.dumps(line)), sys.stdout.flush()), repeats)
+        return
 
     if fit_capture is not None:
         from kescl.fit.bench import bench_fit_command

@@ -264,6 +264,36 @@ def _tabulate_iso_grid(model: Model, prog, n_azimuth: int, dtype, shape, bar) ->
     return rgb
 
 
+class _IsoScalarPlan:
+    """Device buffers of the one-launch-per-rotation path, made once per shape and reused:
+    per-axis sines and cosines, and per chunk of cells their packed indices, their
+    cos(theta_i), cos(theta_o) (float64 on the host: see tabulate_iso in drivers.cl)
+    and the accumulator."""
+
+    def __init__(self, shape, fold: bool, dtype):
+        import pyopencl as cl
+
+        from kescl.cl.context import get_context
+
+        ctx, mf = get_context(), cl.mem_flags
+        up = lambda a, t=dtype: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
+                                          hostbuf=np.ascontiguousarray(a, dtype=t))
+        i, j, k, valid, cells, cos_i, cos_o = _grid(shape, fold)
+        th, td, pd = geo.merl_bin_centers(shape)
+        self.axes = [up(f(a)) for a in (th, td, pd) for f in (np.sin, np.cos)]
+        self.chunks = []
+        for start in range(0, len(cells), CELLS_PER_LAUNCH):
+            part = slice(start, start + CELLS_PER_LAUNCH)
+            n = len(cells[part])
+            acc = cl.Buffer(ctx, mf.READ_WRITE, n * 3 * np.dtype(dtype).itemsize)
+            self.chunks.append((start, n, up(cells[part], np.uint32), up(cos_i[part]), up(cos_o[part]), acc))
+
+
+@functools.lru_cache(maxsize=4)
+def _iso_scalar_plan(shape, fold: bool, dtype) -> _IsoScalarPlan:
+    return _IsoScalarPlan(shape, fold, np.dtype(dtype).type)
+
+
 def _tabulate_iso_scalar(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
     """The fallback for models without the grid interface: one launch per rotation over kescl_brdf."""
     import pyopencl as cl
@@ -271,38 +301,28 @@ def _tabulate_iso_scalar(model: Model, prog, n_azimuth: int, dtype, shape, bar) 
     from kescl.cl.context import get_context, get_queue
 
     az = azimuth_angles(n_azimuth)
-    # cos(theta_i), cos(theta_o) per cell in float64: see tabulate_iso in drivers.cl
-    i, j, k, valid, cells, cos_i, cos_o = _grid(tuple(shape), model.iso_mirror_symmetric)
-    th, td, pd = geo.merl_bin_centers(shape)
-
-    ctx, q = get_context(), get_queue()
-    mf = cl.mem_flags
-    to_dev = lambda a, t=dtype: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
-                                          hostbuf=np.ascontiguousarray(a, dtype=t))
-    axes = [to_dev(f(a)) for a in (th, td, pd) for f in (np.sin, np.cos)]
-    pbuf = to_dev(model.pack())
+    i, j, k, *_ = _grid(tuple(shape), model.iso_mirror_symmetric)
+    plan = _iso_scalar_plan(tuple(shape), model.iso_mirror_symmetric, np.dtype(dtype).str)
+    q = get_queue()
+    pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                     hostbuf=np.ascontiguousarray(model.pack(), dtype=dtype))
     weight = dtype(1.0 / n_azimuth)
     kern = _kernel(prog, "tabulate_iso")
-
-    out = np.zeros((len(cells), 3), dtype=dtype)
-    for start in range(0, len(cells), CELLS_PER_LAUNCH):
-        part = cells[start:start + CELLS_PER_LAUNCH]
-        cbuf = to_dev(part, np.uint32)
-        cib = to_dev(cos_i[start:start + CELLS_PER_LAUNCH])
-        cob = to_dev(cos_o[start:start + CELLS_PER_LAUNCH])
-        acc = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
-                        hostbuf=np.zeros((len(part), 3), dtype=dtype))
+    out = np.empty((len(i), 3), dtype=dtype)
+    for start, n, cbuf, cib, cob, acc in plan.chunks:
+        cl.enqueue_fill_buffer(q, acc, dtype(0), 0, n * 3 * np.dtype(dtype).itemsize)
         for a in az:
-            kern(q, (len(part),), None, cbuf, cib, cob, *axes, dtype(np.sin(a)), dtype(np.cos(a)),
+            kern(q, (n,), None, cbuf, cib, cob, *plan.axes, dtype(np.sin(a)), dtype(np.cos(a)),
                  weight, pbuf, acc)
-            q.finish()
-            bar.update(len(part))
-        cl.enqueue_copy(q, out[start:start + len(part)], acc)
-
+            if bar is not None:
+                q.finish()
+                bar.update(n)
+        cl.enqueue_copy(q, out[start:start + n], acc)
+    # Below-horizon cells are never written and the horizon mask is even in phi_d,
+    # so zeros, the scatter and the mirror fill leave them 0.
     rgb = np.zeros(tuple(shape) + (3,), dtype=dtype)
     rgb[i, j, k] = out
     _fill_mirror(rgb, model)
-    rgb[~valid] = 0.0
     return rgb
 
 
@@ -328,7 +348,7 @@ def tabulate_iso(model: Model, n_azimuth: int | None = None, precision: str = "f
         if grid_kernels(prog):
             rgb = _tabulate_iso_grid(model, prog, n_azimuth, dtype, shape, bar if show_progress else None)
         else:
-            rgb = _tabulate_iso_scalar(model, prog, n_azimuth, dtype, shape, bar)
+            rgb = _tabulate_iso_scalar(model, prog, n_azimuth, dtype, shape, bar if show_progress else None)
             check_table_values(rgb, model)
     meta = {"model": model.name, "n_azimuth": n_azimuth, "azimuth_rule": rule, "precision": precision,
             "phi_d_folded": model.iso_mirror_symmetric}

@@ -30,6 +30,7 @@ class DirectionEvaluator:
         self._wo = to_dev(wo)
         self._out = cl.Buffer(ctx, mf.WRITE_ONLY, max(self.n, 1) * 3 * np.dtype(self.dtype).itemsize)
         self._host = np.empty((self.n, 3), dtype=self.dtype)
+        self._pbuf = None  # the parameter buffer, made on the first call and rewritten after
 
     def __call__(self, packed: np.ndarray) -> np.ndarray:
         import pyopencl as cl
@@ -38,8 +39,10 @@ class DirectionEvaluator:
             return np.zeros((0, 3))
         q = get_queue()
         p = np.ascontiguousarray(packed, dtype=self.dtype)
-        pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=p)
-        self._kernel(q, (self.n,), None, self._wi, self._wo, pbuf, self._out)
+        if self._pbuf is None or self._pbuf.size != p.nbytes:
+            self._pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY, p.nbytes)
+        cl.enqueue_copy(q, self._pbuf, p)  # blocking: p may be freed after
+        self._kernel(q, (self.n,), None, self._wi, self._wo, self._pbuf, self._out)
         cl.enqueue_copy(q, self._host, self._out)
         return self._host.astype(np.float64, copy=True)
 

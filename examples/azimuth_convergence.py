@@ -1,31 +1,14 @@
-"""How many fabric rotations the isotropic MERL average needs.
+"""How many fabric rotations the isotropic MERL average needs, and what each count costs.
 
-Tabulates an example model with n rotations over [0, 180) deg and compares
-with a 1024-rotation table; prints one JSON line per n with the largest
-relative difference over cells above 1e-6 of the peak (and the 99.9th
-percentile). Run: python examples/azimuth_convergence.py [MODEL_NAME ...]
+For each case (an example model name, or a strongly anisotropic lobe from
+kescl.bench_rotations.STRONG_LOBES) and rotation count: the float32 table's
+wall time and its largest relative error over cells above 1e-6 of the peak,
+against a converged float64 rotation average; the count the model's lobe
+picks (kescl.tabulate.rotations_for) is marked "chosen". One JSON line each.
+Run: python examples/azimuth_convergence.py [CASE ...]
 """
 
-import json
-import sys
-
-import numpy as np
-
-from kescl.presets import example_model
-from kescl.tabulate import tabulate_iso
-
-
-def main(names):
-    for name in names:
-        model = example_model(name)
-        ref = tabulate_iso(model, 1024, show_progress=False).rgb
-        big = ref > 1e-6 * ref.max()
-        for n in (8, 16, 32, 64, 128, 256):
-            t = tabulate_iso(model, n, show_progress=False).rgb
-            rel = np.abs(t - ref)[big] / ref[big]
-            print(json.dumps({"model": name, "azimuths": n, "max_rel_diff": float(rel.max()),
-                              "p999_rel_diff": float(np.quantile(rel, 0.999))}), flush=True)
-
+from kescl.bench_rotations import main
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["kes", "ggx-aniso"])
+    main()

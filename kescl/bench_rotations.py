@@ -54,3 +54,38 @@ def rotation_study(model: Model, label: str, counts=(32, 64, 128, 256, 512, 1024
                "max_rel_err": max_rel_err(table.rgb[i, j, k], ref[i, j, k]),
                "reference_azimuths": REFERENCE_FACTOR * max(counts),
                "reference_self_diff": ref_self}
+
+
+# Lobes far narrower in phi_h than the examples' (64 rotations leave errors of 0.14-0.87).
+STRONG_LOBES = {
+    "ggx-0.02-0.6": ("ggx-aniso", dict(alpha_x=0.02, alpha_y=0.6, diffuse=0.0)),
+    "ggx-0.005-0.5": ("ggx-aniso", dict(alpha_x=0.005, alpha_y=0.5, diffuse=0.0)),
+    "ward-0.02-0.6": ("ward-aniso", dict(alpha_x=0.02, alpha_y=0.6, diffuse=0.0)),
+    "as-10-1e4": ("ashikhmin-shirley", dict(nu=10, nv=1e4, diffuse=0.0)),
+}
+
+
+def strong_lobe(label: str) -> Model:
+    from kescl.models import MODELS
+
+    name, params = STRONG_LOBES[label]
+    return MODELS[name](params)
+
+
+def main(argv=None) -> None:
+    """python -m kescl.bench_rotations [CASE ...]: example names or STRONG_LOBES labels."""
+    import json
+    import sys
+
+    from kescl.presets import example_model
+
+    cases = (argv if argv is not None else sys.argv[1:]) or [
+        "ggx-aniso", "ward-aniso", "ashikhmin-shirley", *STRONG_LOBES]
+    for case in cases:
+        model = strong_lobe(case) if case in STRONG_LOBES else example_model(case)
+        for line in rotation_study(model, case):
+            print(json.dumps(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()

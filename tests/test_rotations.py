@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from kescl import geometry as geo
-from kescl.bench_rotations import converged_reference, max_rel_err
+from kescl.bench_rotations import STRONG_LOBES, converged_reference, max_rel_err, strong_lobe
 from kescl.models import MODELS
 from kescl.presets import EXAMPLE_FILES, example_model
 from kescl.tabulate import DEFAULT_AZIMUTHS, computed_cells, rotations_for, tabulate_iso
@@ -13,18 +13,8 @@ from kescl.tabulate import DEFAULT_AZIMUTHS, computed_cells, rotations_for, tabu
 REDUCED = (30, 30, 60)
 BOUND = 1e-5
 
-# Lobes far narrower in phi_h than the examples' (64 rotations leave errors of 0.14-0.87).
-STRONG = {
-    "ggx-0.02-0.6": ("ggx-aniso", dict(alpha_x=0.02, alpha_y=0.6, diffuse=0.0)),
-    "ggx-0.005-0.5": ("ggx-aniso", dict(alpha_x=0.005, alpha_y=0.5, diffuse=0.0)),
-    "ward-0.02-0.6": ("ward-aniso", dict(alpha_x=0.02, alpha_y=0.6, diffuse=0.0)),
-    "as-10-1e4": ("ashikhmin-shirley", dict(nu=10, nv=1e4, diffuse=0.0)),
-}
-
-
-def strong(label):
-    name, params = STRONG[label]
-    return MODELS[name](params)
+STRONG = sorted(STRONG_LOBES)
+strong = strong_lobe
 
 
 def error_against_converged(model, shape):
@@ -42,7 +32,7 @@ def test_every_example_within_bound_of_converged_average(name):
     assert error_against_converged(example_model(name), REDUCED) <= BOUND
 
 
-@pytest.mark.parametrize("label", sorted(STRONG))
+@pytest.mark.parametrize("label", STRONG)
 def test_strongly_anisotropic_lobes_within_bound(label):
     assert error_against_converged(strong(label), REDUCED) <= BOUND
 
@@ -69,7 +59,7 @@ def test_count_grows_with_anisotropy_and_is_recorded():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("label", sorted(STRONG))
+@pytest.mark.parametrize("label", STRONG)
 def test_strongly_anisotropic_lobes_within_bound_full_grid(label):
     assert error_against_converged(strong(label), geo.MERL_SHAPE) <= BOUND
 

@@ -77,3 +77,57 @@ def fraction_of_ceiling(model_name: str, evals_per_s: float, ceiling: dict) -> d
     if c["exact_divider"]:
         out["exact_sqrt_div_cap_evals_per_s"] = round(divider_rate / c["exact_divider"])
     return out
+
+
+def raw_write_seconds(path, nbytes: int, chunk: int = 1 << 26) -> float:
+    """Seconds to write nbytes of zeros to a new file in chunks and fsync it (then deleted):
+    the disk's speed for the same bytes and the same end (the table writer fsyncs too)."""
+    import os
+
+    buf = bytes(chunk)
+    t0 = time.perf_counter()
+    try:
+        with open(path, "xb") as fh:
+            left = nbytes
+            while left > 0:
+                fh.write(buf[: min(chunk, left)])
+                left -= chunk
+            fh.flush()
+            os.fsync(fh.fileno())
+        return time.perf_counter() - t0
+    finally:
+        os.unlink(path)
+
+
+def bench_aniso_disk(model, directory, shape=None) -> dict:
+    """The full anisotropic table written by kescl against raw writes of its bytes, one run."""
+    import os
+    from pathlib import Path
+
+    from kescl.io.aniso import write_aniso
+    from kescl.tabulate_aniso import MOONRAY_SHAPE
+
+    shape = tuple(shape or MOONRAY_SHAPE)
+    table, raw = Path(directory) / "kescl-bench-table.bsdf", Path(directory) / "kescl-bench-raw.bin"
+    t0 = time.perf_counter()
+    try:
+        stats = write_aniso(table, model, shape, show_progress=False)
+        t_table = time.perf_counter() - t0
+    finally:
+        if table.exists():
+            os.unlink(table)
+    t_raw = raw_write_seconds(raw, stats["bytes"])
+    return {"model": model.name, "shape": list(shape), "bytes": stats["bytes"],
+            "cells_computed": stats["computed"], "table_s": round(t_table, 2), "raw_write_s": round(t_raw, 2),
+            "table_over_raw": round(t_table / t_raw, 2), "loadavg": [round(x, 2) for x in os.getloadavg()]}
+
+
+if __name__ == "__main__":  # python -m kescl.bench_ceiling DIR [MODEL]: the 6.3 GB table against the disk
+    import json
+    import sys
+
+    from kescl.presets import example_model
+
+    print(json.dumps({**measure_ceiling()}))
+    print(json.dumps(bench_aniso_disk(example_model(sys.argv[2] if len(sys.argv) > 2 else "ggx-aniso"),
+                                      sys.argv[1])))

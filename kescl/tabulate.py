@@ -150,6 +150,10 @@ def grid_kernels(prog) -> bool:
 
 
 GRID_VW = 16  # cells per work-item in the grid kernels (kernels/grid.h)
+# Work-items per work-group, fixed: PoCL compiles one work-group function per
+# local size, and letting it choose from each launch's size recompiles per slab.
+GRID_LOCAL = 8
+GRID_PAD = GRID_VW * GRID_LOCAL  # cell lists are padded to a multiple of this
 
 
 class _IsoGridPlan:
@@ -168,12 +172,12 @@ class _IsoGridPlan:
         n_td, n_pd = shape[1], shape[2]
         dest = ((i * n_td + j) * n_pd + k).astype(np.uint32)
         dest2 = ((i * n_td + j) * n_pd + (n_pd - 1 - k)).astype(np.uint32) if fold else dest
-        geom = padded(grid_planes(th[i], td[j], pd[k]), GRID_VW)
+        geom = padded(grid_planes(th[i], td[j], pd[k]), GRID_PAD)
         self.n_cells, self.n_pad = len(i), geom.shape[1]
         up = lambda a, t: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
                                     hostbuf=np.ascontiguousarray(a, dtype=t))
         self.geom = up(geom, dtype)
-        self.dest, self.dest2 = up(padded(dest, GRID_VW), np.uint32), up(padded(dest2, GRID_VW), np.uint32)
+        self.dest, self.dest2 = up(padded(dest, GRID_PAD), np.uint32), up(padded(dest2, GRID_PAD), np.uint32)
         self.size = int(np.prod(shape)) * 3
         self.out = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.zeros(self.size, dtype))
         self.bad = cl.Buffer(ctx, mf.READ_WRITE, 4)  # set by the kernel on a NaN, Inf or negative
@@ -231,10 +235,10 @@ class IsoGridJob:
 
         plan = self.plan
         cl.enqueue_fill_buffer(self.q, plan.bad, np.uint32(0), 0, 4)
-        step = plan.n_pad if bar is None else max(GRID_VW, CELLS_PER_LAUNCH // 4)
+        step = plan.n_pad if bar is None else CELLS_PER_LAUNCH // 4 // GRID_PAD * GRID_PAD
         for start in range(0, plan.n_pad, step):
             count = min(step, plan.n_pad - start)
-            self.kernel(self.q, (count // GRID_VW,), None, plan.geom, np.uint32(plan.n_pad), plan.dest,
+            self.kernel(self.q, (count // GRID_VW,), (GRID_LOCAL,), plan.geom, np.uint32(plan.n_pad), plan.dest,
                         plan.dest2, *self.rotations, np.uint32(self.n_azimuth), np.uint32(self.block),
                         self.pbuf, plan.out, plan.bad, global_offset=(start // GRID_VW,))
             if bar is not None:

@@ -33,7 +33,7 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.models.base import Model
-from kescl.tabulate import GRID_VW, grid_kernels, grid_planes, padded
+from kescl.tabulate import GRID_LOCAL, GRID_PAD, GRID_VW, grid_kernels, grid_planes, padded
 
 # MoonRay's default anisotropic table (AnisotropicBsdfTable(reciprocal = true)).
 MOONRAY_SHAPE = (90, 360, 90, 180)
@@ -179,7 +179,7 @@ class SlabEvaluator:
         if self.grid:
             self.axes = [self._to_dev(f(ph)) for f in (np.cos, np.sin)]
             # one geometry and destination buffer for every slab (the largest pair list)
-            n_max = len(theta_d) * len(self.phi_d_computed) + GRID_VW
+            n_max = len(theta_d) * len(self.phi_d_computed) + GRID_PAD
             self.geom_dev = cl.Buffer(self.ctx, mf.READ_ONLY, 10 * n_max * np.dtype(self.dtype).itemsize)
             self.dest_dev = cl.Buffer(self.ctx, mf.READ_ONLY, n_max * 4)
         else:
@@ -232,11 +232,11 @@ class SlabEvaluator:
 
         _, _, n_td, n_pd = self.shape
         geom = padded(grid_planes(np.full(len(j), self.theta_h[i]), self.theta_d[j],
-                                  self.phi_d_computed[m]), GRID_VW).astype(self.dtype)
-        dest = padded((j * n_pd + m).astype(np.uint32), GRID_VW)
+                                  self.phi_d_computed[m]), GRID_PAD).astype(self.dtype)
+        dest = padded((j * n_pd + m).astype(np.uint32), GRID_PAD)
         cl.enqueue_copy(self.q, self.geom_dev, geom)
         cl.enqueue_copy(self.q, self.dest_dev, dest)
-        self.kernel(self.q, (geom.shape[1] // GRID_VW,), None, self.geom_dev, np.uint32(geom.shape[1]),
+        self.kernel(self.q, (geom.shape[1] // GRID_VW,), (GRID_LOCAL,), self.geom_dev, np.uint32(geom.shape[1]),
                     self.dest_dev, *self.axes, np.uint32(len(self.plan.computed)), np.uint32(n_td * n_pd),
                     self.pbuf, self.block_dev)
 

@@ -253,7 +253,7 @@ class IsoGridJob:
 
         rgb = np.empty(self.shape + (3,), dtype=self.dtype)
         bad = np.zeros(1, np.uint32)
-        cl.enqueue_copy(self.q, bad, self.plan.bad)
+        cl.enqueue_copy(self.q, bad, self.plan.bad, is_blocking=False)  # in order: done with the next
         cl.enqueue_copy(self.q, rgb, self.plan.out)  # blocking
         return rgb, bool(bad[0])
 

@@ -181,11 +181,14 @@ __kernel void tabulate_iso_grid(__global const REAL* restrict geom, const uint n
 
 /* One theta_h slab of the anisotropic table: GRID_VW (theta_d, phi_d) pairs
  * per work-item, their invariants once, then every computed phi_h bin k
- * (cos_ph, sin_ph) written to out[k][dest] ((n_k, n_td * n_pd, 3) block). */
+ * (cos_ph, sin_ph) written to out[k][dest] ((n_k, n_td * n_pd, 3) block) and,
+ * when `mirror`, also to out[n_k + k][dest + n_pad]: the host puts each pair's
+ * mirror destination (phi_d reversed) there, so the bins that mirror symmetry
+ * fills need no copy on the host. */
 __kernel void tabulate_aniso_grid(__global const REAL* restrict geom, const uint n_pad,
                                   __global const uint* restrict dest,
                                   __global const REAL* restrict cos_ph, __global const REAL* restrict sin_ph,
-                                  const uint n_k, const uint slab_cells,
+                                  const uint n_k, const uint slab_cells, const uint mirror,
                                   __global const REAL* restrict p, __global REAL* restrict out)
 {
     const size_t g = get_global_id(0) * GRID_VW;
@@ -194,7 +197,9 @@ __kernel void tabulate_aniso_grid(__global const REAL* restrict geom, const uint
     VREAL t[GRID_TERMS];
     for (uint k = 0; k < n_k; k++) {
         grid_terms(t, &cell, cos_ph[k], sin_ph[k], p);
-        grid_store(out, dest, g, (size_t)k * slab_cells, grid_value(t, &cell, p));
+        const vrgb_t f = grid_value(t, &cell, p);
+        grid_store(out, dest, g, (size_t)k * slab_cells, f);
+        if (mirror) grid_store(out, dest + n_pad, g, (size_t)(n_k + k) * slab_cells, f);
     }
 }
 #endif

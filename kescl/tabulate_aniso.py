@@ -181,13 +181,17 @@ class SlabEvaluator:
             # one geometry and destination buffer for every slab (the largest pair list)
             n_max = len(theta_d) * len(self.phi_d_computed) + GRID_PAD
             self.geom_dev = cl.Buffer(self.ctx, mf.READ_ONLY, 10 * n_max * np.dtype(self.dtype).itemsize)
-            self.dest_dev = cl.Buffer(self.ctx, mf.READ_ONLY, n_max * 4)
+            self.dest_dev = cl.Buffer(self.ctx, mf.READ_ONLY, 2 * n_max * 4)
         else:
             self.axes = [self._to_dev(f(a)) for a in (ph, theta_d, self.phi_d_computed)
                          for f in (np.sin, np.cos)]
         self.pbuf = self._to_dev(model.pack())
         n_k = len(self.plan.computed)
-        self.block_host = np.empty((n_k, shape[2], shape[3], 3), dtype=self.dtype)
+        # The grid kernel also writes the mirror images (phi_d reversed) of the computed
+        # bins after them, when some bin needs one: bins() then copies nothing.
+        self.mirrored = self.grid and bool(self.plan.flip.any())
+        n_planes = 2 * n_k if self.mirrored else n_k
+        self.block_host = np.empty((n_planes, shape[2], shape[3], 3), dtype=self.dtype)
         self.block_dev = cl.Buffer(self.ctx, mf.READ_WRITE, self.block_host.nbytes)
 
     def pairs(self, i: int):
@@ -198,7 +202,8 @@ class SlabEvaluator:
         return len(self.pairs(i)[0]) * len(self.plan.computed)
 
     def block(self, i: int) -> np.ndarray:
-        """The computed phi_h bins of slab i, (n_k, n_td, n_pd, 3); reused by the next call."""
+        """The computed phi_h bins of slab i, (n_k, n_td, n_pd, 3), followed by their mirror
+        images when the grid kernel makes them (``mirrored``); reused by the next call."""
         import pyopencl as cl
 
         _, _, n_td, n_pd = self.shape
@@ -222,7 +227,9 @@ class SlabEvaluator:
         cl.enqueue_copy(self.q, self.block_host, self.block_dev)  # blocking
         block = self.block_host
         if self.plan.phi_d_computed < n_pd:  # reciprocity: phi_d + pi holds the same values
-            block[:, :, self.plan.phi_d_computed:] = block[:, :, : self.plan.phi_d_computed]
+            h = self.plan.phi_d_computed
+            block[:n_k, :, h:] = block[:n_k, :, :h]
+            block[n_k:, :, :h] = block[n_k:, :, h:]  # mirror images: written at n_pd - 1 - m
         check_block(block, i, self.model)
         return block
 
@@ -233,18 +240,24 @@ class SlabEvaluator:
         _, _, n_td, n_pd = self.shape
         geom = padded(grid_planes(np.full(len(j), self.theta_h[i]), self.theta_d[j],
                                   self.phi_d_computed[m]), GRID_PAD).astype(self.dtype)
-        dest = padded((j * n_pd + m).astype(np.uint32), GRID_PAD)
+        # destinations, then those of the mirror images (phi_d bin n_pd - 1 - m)
+        dest = np.concatenate([padded((j * n_pd + m).astype(np.uint32), GRID_PAD),
+                               padded((j * n_pd + n_pd - 1 - m).astype(np.uint32), GRID_PAD)])
         cl.enqueue_copy(self.q, self.geom_dev, geom)
         cl.enqueue_copy(self.q, self.dest_dev, dest)
         self.kernel(self.q, (geom.shape[1] // GRID_VW,), (GRID_LOCAL,), self.geom_dev, np.uint32(geom.shape[1]),
                     self.dest_dev, *self.axes, np.uint32(len(self.plan.computed)), np.uint32(n_td * n_pd),
-                    self.pbuf, self.block_dev)
+                    np.uint32(self.mirrored), self.pbuf, self.block_dev)
 
     def bins(self, block: np.ndarray) -> Iterator[np.ndarray]:
         """The slab's phi_h bins in order, each (n_td, n_pd, 3), from its computed block."""
+        n_k = len(self.plan.computed)
         for src, flip in zip(self.plan.source, self.plan.flip):
             # mirror: phi_d bin m holds what bin n_pd - 1 - m of the source holds
-            yield block[src, :, ::-1] if flip else block[src]
+            if flip:
+                yield block[n_k + src] if self.mirrored else block[src, :, ::-1]
+            else:
+                yield block[src]
 
     def slab(self, i: int) -> np.ndarray:
         """Slab i as a new (n_ph, n_td, n_pd, 3) array."""

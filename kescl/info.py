@@ -34,6 +34,8 @@ def describe_model(path: Path) -> str:
     lines = [f"{path}: kescl model file", f"  model: {m.name} ({m.summary})"]
     lines += [f"  {name:18s} {text:32s} {doc}" for name, text, doc in parameter_rows(m)]
     lines.append(f"  mirror-symmetric about the weft: {'yes' if m.mirror_symmetric else 'no'}")
+    from kescl.tabulate import rotation_rule, rotations_for
+    lines.append(f"  isotropic table: {rotations_for(m)} fabric rotations averaged ({rotation_rule(m)})")
     if hasattr(m, "poles"):
         poles = m.poles()
         lines.append("  KES poles (interpolant capped by pole_cap): "

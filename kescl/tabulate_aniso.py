@@ -39,6 +39,7 @@ from kescl.models.base import Model
 from kescl.tables import (LOWER_EDGE, MAX_AXIS, MOONRAY_SHAPE, AnisoTable,  # noqa: F401
                           aniso_bin_centers, aniso_sample_angles, check_shape, mirror_index,
                           phi_d_span)
+from kescl.tabulate import GRID_LOCAL, GRID_PAD, GRID_VW, grid_kernels, grid_planes, padded
 
 # The pair list is padded to a multiple of this so PoCL can pick a wide work-group.
 PAIR_PAD = 64
@@ -120,16 +121,29 @@ class SlabEvaluator:
         self.theta_h, phi_h, theta_d, phi_d = aniso_sample_angles(shape, reciprocal, sampling)
         self.theta_d, self.phi_d_computed = theta_d, phi_d[: self.plan.phi_d_computed]
         self.ctx, self.q = get_context(), get_queue()
-        self.kernel = cl.Kernel(program_for(model, precision == "float64", specialise=True), "tabulate_aniso")
+        prog = program_for(model, precision == "float64", specialise=True)
+        self.grid = grid_kernels(prog)  # the per-cell interface, else kescl_brdf per cell
+        self.kernel = cl.Kernel(prog, "tabulate_aniso_grid" if self.grid else "tabulate_aniso")
         mf = cl.mem_flags
         self._to_dev = lambda a, t=self.dtype: cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
                                                          hostbuf=np.ascontiguousarray(a, dtype=t))
         ph = phi_h[self.plan.computed]
-        self.axes = [self._to_dev(f(a)) for a in (ph, theta_d, self.phi_d_computed)
-                     for f in (np.sin, np.cos)]
+        if self.grid:
+            self.axes = [self._to_dev(f(ph)) for f in (np.cos, np.sin)]
+            # one geometry and destination buffer for every slab (the largest pair list)
+            n_max = len(theta_d) * len(self.phi_d_computed) + GRID_PAD
+            self.geom_dev = cl.Buffer(self.ctx, mf.READ_ONLY, 10 * n_max * np.dtype(self.dtype).itemsize)
+            self.dest_dev = cl.Buffer(self.ctx, mf.READ_ONLY, 2 * n_max * 4)
+        else:
+            self.axes = [self._to_dev(f(a)) for a in (ph, theta_d, self.phi_d_computed)
+                         for f in (np.sin, np.cos)]
         self.pbuf = self._to_dev(model.pack())
         n_k = len(self.plan.computed)
-        self.block_host = np.empty((n_k, shape[2], shape[3], 3), dtype=self.dtype)
+        # The grid kernel also writes the mirror images (phi_d reversed) of the computed
+        # bins after them, when some bin needs one: bins() then copies nothing.
+        self.mirrored = self.grid and bool(self.plan.flip.any())
+        n_planes = 2 * n_k if self.mirrored else n_k
+        self.block_host = np.empty((n_planes, shape[2], shape[3], 3), dtype=self.dtype)
         self.block_dev = cl.Buffer(self.ctx, mf.READ_WRITE, self.block_host.nbytes)
 
     def pairs(self, i: int):
@@ -140,14 +154,17 @@ class SlabEvaluator:
         return len(self.pairs(i)[0]) * len(self.plan.computed)
 
     def block(self, i: int) -> np.ndarray:
-        """The computed phi_h bins of slab i, (n_k, n_td, n_pd, 3); reused by the next call."""
+        """The computed phi_h bins of slab i, (n_k, n_td, n_pd, 3), followed by their mirror
+        images when the grid kernel makes them (``mirrored``); reused by the next call."""
         import pyopencl as cl
 
         _, _, n_td, n_pd = self.shape
         n_k = len(self.plan.computed)
         cl.enqueue_fill_buffer(self.q, self.block_dev, self.dtype(0), 0, self.block_host.nbytes)
         j, m = self.pairs(i)
-        if len(j):
+        if len(j) and self.grid:
+            self._grid_block(i, j, m)
+        elif len(j):
             n_pad = -(-len(j) // PAIR_PAD) * PAIR_PAD
             pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n_pad - len(a))])
             th = self.theta_h[i]
@@ -162,16 +179,43 @@ class SlabEvaluator:
         cl.enqueue_copy(self.q, self.block_host, self.block_dev)  # blocking
         block = self.block_host
         if self.plan.phi_d_computed < n_pd:  # reciprocity: phi_d + pi holds the same values
-            block[:, :, self.plan.phi_d_computed:] = block[:, :, : self.plan.phi_d_computed]
+            h = self.plan.phi_d_computed
+            block[:n_k, :, h:] = block[:n_k, :, :h]
+            if self.mirrored:
+                # the mirror images were written at phi_d_mirror[m] of the computed m < h; every
+                # other bin holds the value half a turn on
+                rest = np.setdiff1d(np.arange(n_pd), self.plan.phi_d_mirror[:h])
+                block[n_k:, :, rest] = block[n_k:, :, (rest + h) % n_pd]
         check_block(block, i, self.model)
         return block
 
+    def _grid_block(self, i: int, j: np.ndarray, m: np.ndarray) -> None:
+        """Slab i on the grid kernel: each pair's invariants once, then every computed phi_h bin."""
+        import pyopencl as cl
+
+        _, _, n_td, n_pd = self.shape
+        geom = padded(grid_planes(np.full(len(j), self.theta_h[i]), self.theta_d[j],
+                                  self.phi_d_computed[m]), GRID_PAD).astype(self.dtype)
+        # destinations, then those of the mirror images (phi_d bin phi_d_mirror[m]: the
+        # reflection phi_d -> -phi_d for the table's sampling, lower edges or centres)
+        dest = np.concatenate([padded((j * n_pd + m).astype(np.uint32), GRID_PAD),
+                               padded((j * n_pd + self.plan.phi_d_mirror[m]).astype(np.uint32), GRID_PAD)])
+        cl.enqueue_copy(self.q, self.geom_dev, geom)
+        cl.enqueue_copy(self.q, self.dest_dev, dest)
+        self.kernel(self.q, (geom.shape[1] // GRID_VW,), (GRID_LOCAL,), self.geom_dev, np.uint32(geom.shape[1]),
+                    self.dest_dev, *self.axes, np.uint32(len(self.plan.computed)), np.uint32(n_td * n_pd),
+                    np.uint32(self.mirrored), self.pbuf, self.block_dev)
+
     def bins(self, block: np.ndarray) -> Iterator[np.ndarray]:
         """The slab's phi_h bins in order, each (n_td, n_pd, 3), from its computed block."""
-        mirrored = self.plan.phi_d_mirror
+        n_k = len(self.plan.computed)
+        mirror = self.plan.phi_d_mirror
         for src, flip in zip(self.plan.source, self.plan.flip):
             # mirror: phi_d bin m holds what bin phi_d_mirror[m] of the source holds
-            yield block[src][:, mirrored] if flip else block[src]
+            if flip:
+                yield block[n_k + src] if self.mirrored else block[src][:, mirror]
+            else:
+                yield block[src]
 
 
 def check_block(block: np.ndarray, i: int, model: Model) -> None:

@@ -85,14 +85,17 @@ def program_for(model, double: bool, *, specialise: bool, extra: tuple[str, ...]
 
 
 def program_source(files: tuple[str, ...], double: bool, defines: tuple[str, ...] = ()) -> str:
-    """The text a program compiles: the precision and term switches, common.h, then ``files`` (kernels/).
+    """The text a program compiles: the precision and term switches, common.h, grid.h, then ``files`` (kernels/).
+
+    grid.h (the optional per-cell table interface) comes with every program, so
+    a model file adopts it by defining KESCL_GRID and its three functions alone.
 
     Sources are concatenated on the host (no #include) so PoCL's cache key is
     the full text. Model parameters are kernel arguments, never defines, so one
     program serves every fit iteration; ``defines`` only switch whole terms off.
     """
     parts = ["#define KESCL_DOUBLE 1\n" if double else "", *(f"#define {d} 1\n" for d in defines),
-             kernel_source("common.h"), *map(kernel_source, files)]
+             kernel_source("common.h"), kernel_source("grid.h"), *map(kernel_source, files)]
     return "\n".join(parts)
 
 

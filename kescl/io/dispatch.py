@@ -129,14 +129,14 @@ def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, sh
     for the others (mind the size at full resolution), sampled where ``sampling``
     says (MoonRay's lower edges by default).
     """
-    from kescl.tabulate import DEFAULT_AZIMUTHS, tabulate_iso
+    from kescl.tabulate import rotations_for, tabulate_iso
     from kescl.tabulate_aniso import MOONRAY_SHAPE, iter_slabs, symmetry_savings, tabulate_aniso
 
     out, kind = tabulation_for(path, fmt)
     opts = WriteOptions(pixel_type=pixel_type, compression=compression,
                         nonstandard_size=nonstandard_size, sampling=check_sampling(sampling))
-    azimuths = azimuths or DEFAULT_AZIMUTHS
-    if out.write_brdf:
+    if out.write_brdf:  # azimuths None: as many rotations as the model's lobe needs
+        azimuths = azimuths or rotations_for(model)
         out.write_brdf(path, model_brdf(model, kind == ISO, azimuths, precision), kind,
                        f"kescl model {model.name}")
         return (f"wrote {path} ({out.name}, {kind}, sampled from model '{model.name}'"
@@ -149,7 +149,8 @@ def tabulate_model(model, path: str | os.PathLike, fmt: str | None = None, *, sh
             model, azimuths, precision, shape=iso_shape, show_progress=show_progress)
         out.write(path, table, opts)
         return (f"wrote {path} ({out.name}, isotropic {'x'.join(map(str, table.shape))}, "
-                f"{int(table.valid.sum()):,} cells above the horizon, {azimuths} rotations averaged)")
+                f"{int(table.valid.sum()):,} cells above the horizon, {table.meta['n_azimuth']} rotations "
+                "averaged)")
     shape = tuple(shape or MOONRAY_SHAPE)
     if out.precheck:
         out.precheck(path, shape, reciprocal, opts)
@@ -206,13 +207,13 @@ def write_tables(model, out_dir: str | os.PathLike, stem: str, kinds=("merl", "e
     File names come from the registry (stem.binary, stem.exr, stem-aniso.exr, ...);
     the isotropic kinds share one tabulation.
     """
-    from kescl.tabulate import DEFAULT_AZIMUTHS, tabulate_iso
+    from kescl.tabulate import tabulate_iso
 
     choices = registry.tabulations()
     paths = table_paths(out_dir, stem, kinds)
     iso = None
     if any(choices[k][1] == ISO for k in kinds):
-        iso = tabulate_iso(model, azimuths or DEFAULT_AZIMUTHS, show_progress=show_progress)
+        iso = tabulate_iso(model, azimuths, show_progress=show_progress)
     for k in kinds:
         fmt, kind = choices[k]
         tabulate_model(model, paths[k], k, shape=aniso_shape if kind == ANISO else None,

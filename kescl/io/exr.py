@@ -126,6 +126,8 @@ def table_header(table, pixel_type: str = "float", compression: str = "zip") -> 
     if "grazing_cap" in table.meta:  # the model was made renderable (kescl/energy.py)
         header["kescl:grazingCap"] = float(table.meta["grazing_cap"])
         header["kescl:specularFactor"] = [float(x) for x in table.meta["specular_factor"]]
+    if table.meta.get("n_azimuth"):  # an isotropic table's rotation average (provenance)
+        header["kescl:azimuths"] = int(table.meta["n_azimuth"])
     header["comment"] = (f"kescl {kind} BRDF table {'x'.join(map(str, table.shape))} "
                          f"({', '.join(axes)}), RGB in 1/sr; see the kescl:* attributes")
     return header
@@ -371,6 +373,8 @@ def describe(path: Path) -> str:
              f"  dimensions ({', '.join(header['kescl:axes'])}): {t.shape}"]
     if header.get("kescl:source"):
         lines.append(f"  source: {header['kescl:source']}")
+    if header.get("kescl:azimuths"):
+        lines.append(f"  fabric rotations averaged: {header['kescl:azimuths']}")
     lines += [f"  {name}: min {rgb[:, c].min():.4g}, max {rgb[:, c].max():.4g}, "
               f"mean {rgb[:, c].mean():.4g} 1/sr" for c, name in enumerate("RGB")]
     return "\n".join(lines)

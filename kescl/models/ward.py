@@ -48,3 +48,10 @@ class WardAniso(Model):
     @property
     def mirror_symmetric(self) -> bool:
         return True  # f depends on h_y only through h_y^2
+
+    def lobe_azimuth_width(self) -> float:
+        """exp(-tan^2 theta_h (cos^2/ax^2 + sin^2/ay^2)) narrows in phi_h as theta_h grows:
+        alpha_lo / alpha_hi where it has fallen by e^-1, half that (measured) by the
+        cells still above 1e-6 of the peak."""
+        ax, ay = self.params["alpha_x"], self.params["alpha_y"]
+        return 0.5 * min(ax, ay) / max(ax, ay)

@@ -182,7 +182,7 @@ class Kescl:
         from kescl.cl.context import program_for
 
         self.model, self.n_azimuth, self.shape = model, n_azimuth, shape
-        self.job = IsoGridJob(model, program_for(model, False), n_azimuth, np.float32, shape)
+        self.job = IsoGridJob(model, program_for(model, False, specialise=True), n_azimuth, np.float32, shape)
 
     def kernel(self):
         self.job.run_kernel()  # one launch
@@ -257,7 +257,7 @@ def grid_kernel_rate(model: Model, n_azimuth: int = 64, repeats: int = 5, shape=
     """Evaluations per second of a model's grid kernel alone on the MERL job (best of repeats)."""
     from kescl.cl.context import program_for
 
-    job = IsoGridJob(model, program_for(model, False), n_azimuth, np.float32, tuple(shape))
+    job = IsoGridJob(model, program_for(model, False, specialise=True), n_azimuth, np.float32, tuple(shape))
     job.run_kernel()  # compile, warm
     best = np.inf
     for _ in range(repeats):

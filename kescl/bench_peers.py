@@ -253,37 +253,66 @@ def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: 
            "kescl_vs_numpy": round(k_e / numpy_rate, 1)}
 
 
-def grid_kernel_rate(model: Model, n_azimuth: int = 64, repeats: int = 5, shape=geo.MERL_SHAPE) -> float:
-    """Evaluations per second of a model's grid kernel alone on the MERL job (best of repeats)."""
+def grid_kernel_rates(names, n_azimuth: int = 64, repeats: int = 5, shape=geo.MERL_SHAPE):
+    """Evaluations per second of each example model's grid kernel alone on the MERL job, and
+    the machine's ceiling, measured in turn within each repeat (best of repeats for each), so
+    that both see the same load."""
+    from kescl.bench_ceiling import measure_ceiling
     from kescl.cl.context import program_for
+    from kescl.presets import example_model
 
-    job = IsoGridJob(model, program_for(model, False), n_azimuth, np.float32, tuple(shape))
-    job.run_kernel()  # compile, warm
-    best = np.inf
+    jobs = {}
+    for name in names:
+        model = example_model(name)
+        jobs[name] = IsoGridJob(model, program_for(model, False), n_azimuth, np.float32, tuple(shape))
+        jobs[name].run_kernel()  # compile, warm
+    best = {name: np.inf for name in names}
+    ceiling = {}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        job.run_kernel()
-        best = min(best, time.perf_counter() - t0)
-    return job.plan.n_cells * n_azimuth / best
+        for k, v in measure_ceiling(repeats=1).items():
+            ceiling[k] = max(ceiling.get(k, 0.0), v)
+        for name, job in jobs.items():
+            t0 = time.perf_counter()
+            job.run_kernel()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    rates = {name: job.plan.n_cells * n_azimuth / best[name] for name, job in jobs.items()}
+    return rates, ceiling
+
+
+def grid_against_fallback(model: Model, n_azimuth: int = 64, repeats: int = 5, shape=geo.MERL_SHAPE) -> dict:
+    """The whole table on the grid path against the kescl_brdf fallback (a launch per
+    rotation, the table assembled on the host), interleaved: what the interface buys."""
+    from kescl.cl.context import program_for
+    from kescl.tabulate import _tabulate_iso_scalar
+
+    prog, shape = program_for(model, False), tuple(shape)
+    grid = lambda: tabulate_iso(model, n_azimuth, shape=shape, show_progress=False).rgb  # noqa: E731
+    fallback = lambda: _tabulate_iso_scalar(model, prog, n_azimuth, np.float32, shape, None)  # noqa: E731
+    a, b = grid(), fallback()
+    t_grid, t_fallback = [], []
+    for _ in range(repeats):
+        _timed(grid, t_grid)
+        _timed(fallback, t_fallback)
+    evals = len(computed_cells(model, shape)[0]) * n_azimuth
+    return {"table": model.name, "azimuths": n_azimuth, "grid_evals_per_s": round(evals / min(t_grid)),
+            "fallback_evals_per_s": round(evals / min(t_fallback)),
+            "grid_speedup": round(min(t_fallback) / min(t_grid), 2), "max_rel_diff": max_rel_diff(a, b)}
 
 
 def bench_peers_command(emit, repeats: int = 5) -> None:
     """What `kescl bench --peers` prints: the ceiling, the peers, each kernel against the ceiling."""
-    from kescl.bench_ceiling import GRID_COUNTS, fraction_of_ceiling, measure_ceiling
+    from kescl.bench_ceiling import GRID_COUNTS, fraction_of_ceiling
     from kescl.presets import example_model
 
-    def ceiling_line(when):
-        c = measure_ceiling()
-        emit({"ceiling": when, **{k: round(v) for k, v in c.items()},
-              "loadavg": [round(x, 2) for x in os.getloadavg()]})
-        return c
-
-    before = ceiling_line("before")
+    load = lambda: [round(x, 2) for x in os.getloadavg()]  # noqa: E731
+    emit({"loadavg": load()})
     for line in bench_peers(example_model("ggx-aniso"), "ggx-aniso", repeats=repeats):
         emit(line)
-    rates = {name: grid_kernel_rate(example_model(name), repeats=repeats) for name in GRID_COUNTS}
-    after = ceiling_line("after")
-    ceiling = {k: max(before[k], after[k]) for k in before}  # the less loaded of the two
+    for name in GRID_COUNTS:
+        emit(grid_against_fallback(example_model(name), repeats=repeats))
+    rates, ceiling = grid_kernel_rates(list(GRID_COUNTS), repeats=repeats)
+    emit({"ceiling": "FMA, sqrt and division lane operations per second (kernels/ceiling.cl)",
+          **{k: round(v) for k, v in ceiling.items()}, "loadavg": load()})
     for name, rate in rates.items():
         emit({"kernel": name, "azimuths": 64, "kernel_evals_per_s": round(rate),
               **fraction_of_ceiling(name, rate, ceiling)})

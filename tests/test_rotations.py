@@ -1,7 +1,6 @@
 """Rotation counts chosen by the lobe: every table within the float32 bound (1e-5) of a
 converged float64 rotation average, on every computed cell above 1e-6 of the peak."""
 
-import numpy as np
 import pytest
 
 from kescl import geometry as geo
@@ -68,3 +67,18 @@ def test_strongly_anisotropic_lobes_within_bound_full_grid(label):
 @pytest.mark.parametrize("name", sorted(EXAMPLE_FILES))
 def test_every_example_within_bound_full_grid(name):
     assert error_against_converged(example_model(name), geo.MERL_SHAPE) <= BOUND
+
+
+def test_rotation_count_is_in_kescl_info_and_the_exr_header(tmp_path):
+    from kescl.info import describe
+    from kescl.io.exr import read_exr_header, write_exr_table
+    from kescl.presets import example_text
+
+    path = tmp_path / "ward.json"
+    path.write_text(example_text(EXAMPLE_FILES["ward-aniso"]))
+    n = rotations_for(example_model("ward-aniso"))
+    assert f"isotropic table: {n} fabric rotations averaged (lobe width" in describe(path)
+    table = tabulate_iso(example_model("ward-aniso"), shape=(6, 6, 12), show_progress=False)
+    write_exr_table(tmp_path / "t.exr", table)
+    assert read_exr_header(tmp_path / "t.exr")["kescl:azimuths"] == n
+    assert f"fabric rotations averaged: {n}" in describe(tmp_path / "t.exr")

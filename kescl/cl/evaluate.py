@@ -29,7 +29,6 @@ class DirectionEvaluator:
         self._wi = to_dev(wi)
         self._wo = to_dev(wo)
         self._out = cl.Buffer(ctx, mf.WRITE_ONLY, max(self.n, 1) * 3 * np.dtype(self.dtype).itemsize)
-        self._host = np.empty((self.n, 3), dtype=self.dtype)
         self._pbuf = None  # the parameter buffer, made on the first call and rewritten after
 
     def __call__(self, packed: np.ndarray) -> np.ndarray:
@@ -43,8 +42,9 @@ class DirectionEvaluator:
             self._pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY, p.nbytes)
         cl.enqueue_copy(q, self._pbuf, p)  # blocking: p may be freed after
         self._kernel(q, (self.n,), None, self._wi, self._wo, self._pbuf, self._out)
-        cl.enqueue_copy(q, self._host, self._out)
-        return self._host.astype(np.float64, copy=True)
+        out = np.empty((self.n, 3), dtype=self.dtype)  # the caller's own array: one pass
+        cl.enqueue_copy(q, out, self._out)
+        return out if self.dtype == np.float64 else out.astype(np.float64)
 
 
 def evaluate(model: Model, wi: np.ndarray, wo: np.ndarray, precision: str = "float64") -> np.ndarray:

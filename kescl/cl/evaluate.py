@@ -29,7 +29,6 @@ class DirectionEvaluator:
         self._wi = to_dev(wi)
         self._wo = to_dev(wo)
         self._out = cl.Buffer(ctx, mf.WRITE_ONLY, max(self.n, 1) * 3 * np.dtype(self.dtype).itemsize)
-        self._pbuf = None  # the parameter buffer, made on the first call and rewritten after
 
     def __call__(self, packed: np.ndarray) -> np.ndarray:
         import pyopencl as cl
@@ -38,10 +37,10 @@ class DirectionEvaluator:
             return np.zeros((0, 3))
         q = get_queue()
         p = np.ascontiguousarray(packed, dtype=self.dtype)
-        if self._pbuf is None or self._pbuf.size != p.nbytes:
-            self._pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY, p.nbytes)
-        cl.enqueue_copy(q, self._pbuf, p)  # blocking: p may be freed after
-        self._kernel(q, (self.n,), None, self._wi, self._wo, self._pbuf, self._out)
+        # A fresh small buffer per call: creating it copies p on the host, where rewriting
+        # one buffer would cost a blocking round trip through the queue (measured slower).
+        pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=p)
+        self._kernel(q, (self.n,), None, self._wi, self._wo, pbuf, self._out)
         out = np.empty((self.n, 3), dtype=self.dtype)  # the caller's own array: one pass
         cl.enqueue_copy(q, out, self._out)
         return out if self.dtype == np.float64 else out.astype(np.float64)

@@ -1,5 +1,5 @@
 /* Launch kernels shared by every model. The host concatenates
- * common.h + <model>.cl + this file; the model file defines
+ * common.h + grid.h + <model>.cl + this file; the model file defines
  *
  *   KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz,
  *                            REAL ox, REAL oy, REAL oz,
@@ -12,6 +12,8 @@
  * whereas normalize(wi + wo) in float32 loses all digits of h's azimuth when
  * theta_h is tiny and theta_d near 90 degrees (wi + wo nearly cancels). The same function serves fitting
  * (eval_dirs at measured directions) and tabulation (grid directions).
+ * A model that also defines KESCL_GRID (grid.h) tabulates through the
+ * per-cell kernels at the end of this file instead.
  */
 
 /* f(wi, wo) at n direction pairs; wi, wo and out are (n, 3) row-major. */

@@ -110,3 +110,20 @@ def test_grid_kernel_refuses_non_finite_or_negative_values(name, bad):
         tabulate_iso(model, 8, shape=SMALL, show_progress=False)
     table = tabulate_iso(example_model(name), 8, shape=SMALL, show_progress=False)
     assert np.all(np.isfinite(table.rgb)) and table.rgb.min() >= 0  # the flag was reset
+
+
+def test_batch_shares_the_device_set_up_and_matches_single_tables():
+    """A bake of many materials: one grid plan per shape serves every model, and each
+    table is the one tabulate_iso makes alone (the shared output buffer is read per model)."""
+    from kescl.tabulate import _iso_grid_plan, tabulate_iso_batch
+
+    models = [example_model("ggx-aniso"), example_model("ward-aniso"),
+              example_model("ggx-aniso").with_params(alpha_x=0.05)]
+    before = _iso_grid_plan.cache_info()
+    tables = tabulate_iso_batch(models, 8, shape=SMALL)
+    after = _iso_grid_plan.cache_info()
+    assert after.misses - before.misses <= 1 and after.hits - before.hits >= 2
+    for model, table in zip(models, tables):
+        alone = tabulate_iso(model, 8, shape=SMALL, show_progress=False)
+        np.testing.assert_array_equal(table.rgb, alone.rgb)
+    assert not np.array_equal(tables[0].rgb, tables[2].rgb)

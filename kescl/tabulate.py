@@ -33,7 +33,7 @@ CELLS_PER_LAUNCH = 1 << 18
 
 # Rotations from the lobe (rotations_for): the midpoint rule over the rotation
 # converges like exp(-c N w) for a lobe of relative width w in phi_h, so N is
-# proportional to 1 / w. The study in BENCHMARKS.md (kescl.bench_rotations)
+# proportional to 1 / w. The study in BENCHMARKS.md (kescl.bench.rotations)
 # found every case within float32 rounding (~1e-6) of the converged average
 # from N w = 8.5-10.2 on; ROTATIONS_PER_WIDTH keeps a margin over that.
 ROTATIONS_PER_WIDTH = 12.0

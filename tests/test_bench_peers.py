@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from kescl.bench_ceiling import GRID_COUNTS, fraction_of_ceiling, measure_ceiling
-from kescl.bench_rotations import rotation_study
+from kescl.bench.ceiling import GRID_COUNTS, fraction_of_ceiling, measure_ceiling
+from kescl.bench.rotations import rotation_study
 from kescl.models import MODELS
 from kescl.presets import example_model
 from kescl.tabulate import rotations_for
@@ -46,7 +46,7 @@ def test_rotation_study_reports_the_rules_choice_and_converges():
 def test_peer_contenders_compute_the_same_table():
     pytest.importorskip("drjit")  # the optional `peers` extra
     pytest.importorskip("mitsuba")
-    from kescl.bench_peers import bench_peers
+    from kescl.bench.peers import bench_peers
 
     lines = list(bench_peers(example_model("ggx-aniso"), "ggx-aniso", 16, repeats=1, shape=SMALL))
     json.dumps(lines)

@@ -4,7 +4,7 @@ converged float64 rotation average, on every computed cell above 1e-6 of the pea
 import pytest
 
 from kescl import geometry as geo
-from kescl.bench_rotations import STRONG_LOBES, converged_reference, max_rel_err, strong_lobe
+from kescl.bench.rotations import STRONG_LOBES, converged_reference, max_rel_err, strong_lobe
 from kescl.models import MODELS
 from kescl.presets import EXAMPLE_FILES, example_model
 from kescl.tabulate import DEFAULT_AZIMUTHS, computed_cells, rotations_for, tabulate_iso

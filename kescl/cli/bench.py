@@ -38,6 +38,7 @@ def bench():
       kescl bench tabulate   the MERL table in OpenCL against the float64 NumPy reference
       kescl bench fit        every optimizer choice against scipy's least_squares
       kescl bench render     the preview renderer against its float64 NumPy twin
+      kescl bench peers      the MERL job against Dr.Jit, Mitsuba 3 and NumPy, with the machine's ceiling
     """
 
 
@@ -85,3 +86,16 @@ def bench_render(models, width, shapes, precision, repeats):
         model = example_model(name)
         for shape in _names(shapes):
             _emit(run(model, name, width, shape, precision=precision, repeats=repeats))
+
+
+@bench.command("peers")
+@click.option("--repeats", default=5, show_default=True, type=int,
+              help="Interleaved timed runs of each contender after a warm-up; the best is kept.")
+def bench_peers(repeats):
+    """The MERL job (ggx-aniso) against plain Dr.Jit, Mitsuba 3's roughconductor and NumPy, in one
+    process, warm and interleaved, with the machine's FMA and sqrt/div ceiling measured in the same
+    run (needs the `peers` extra: pip install 'kescl[peers]'; Dr.Jit needs a libLLVM, e.g. Debian's
+    libllvm19)."""
+    from kescl.bench.peers import bench_peers_command
+
+    bench_peers_command(_emit, repeats)

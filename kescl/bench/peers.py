@@ -1,4 +1,4 @@
-"""`kescl bench --peers`: kescl's MERL table job against what a user would pick instead.
+"""`kescl bench peers`: kescl's MERL table job against what a user would pick instead.
 
 The job: the isotropic MERL table of ``examples/ggx-aniso.json`` (every
 above-horizon cell that symmetry leaves distinct, averaged over the fabric
@@ -257,7 +257,7 @@ def grid_kernel_rates(names, n_azimuth: int = 64, repeats: int = 5, shape=geo.ME
     """Evaluations per second of each example model's grid kernel alone on the MERL job, and
     the machine's ceiling, measured in turn within each repeat (best of repeats for each), so
     that both see the same load."""
-    from kescl.bench_ceiling import measure_ceiling
+    from kescl.bench.ceiling import measure_ceiling
     from kescl.cl.context import program_for
     from kescl.presets import example_model
 
@@ -300,8 +300,8 @@ def grid_against_fallback(model: Model, n_azimuth: int = 64, repeats: int = 5, s
 
 
 def bench_peers_command(emit, repeats: int = 5) -> None:
-    """What `kescl bench --peers` prints: the ceiling, the peers, each kernel against the ceiling."""
-    from kescl.bench_ceiling import GRID_COUNTS, fraction_of_ceiling
+    """What `kescl bench peers` prints: the ceiling, the peers, each kernel against the ceiling."""
+    from kescl.bench.ceiling import GRID_COUNTS, fraction_of_ceiling
     from kescl.presets import example_model
 
     load = lambda: [round(x, 2) for x in os.getloadavg()]  # noqa: E731

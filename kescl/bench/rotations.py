@@ -73,7 +73,7 @@ def strong_lobe(label: str) -> Model:
 
 
 def main(argv=None) -> None:
-    """python -m kescl.bench_rotations [CASE ...]: example names or STRONG_LOBES labels."""
+    """python -m kescl.bench.rotations [CASE ...]: example names or STRONG_LOBES labels."""
     import json
     import sys
 

@@ -122,7 +122,7 @@ def bench_aniso_disk(model, directory, shape=None) -> dict:
             "table_over_raw": round(t_table / t_raw, 2), "loadavg": [round(x, 2) for x in os.getloadavg()]}
 
 
-if __name__ == "__main__":  # python -m kescl.bench_ceiling DIR [MODEL]: the 6.3 GB table against the disk
+if __name__ == "__main__":  # python -m kescl.bench.ceiling DIR [MODEL]: the 6.3 GB table against the disk
     import json
     import sys
 

@@ -187,6 +187,8 @@ def test_info_describes_aniso_exr_and_slices(files):
 # --- strict outputs: every case refused with one sentence ---------------------------------
 
 def one_sentence_error(code, out, *words):
+    # a warning about the model (e.g. its albedo) may come first, on its own line
+    out = "".join(line for line in out.splitlines(keepends=True) if not line.startswith("warning:"))
     assert code == 1 and "Traceback" not in out and out.count("\n") == 1, out
     assert out.rstrip().endswith(".")
     for w in words:

@@ -83,14 +83,14 @@ def render(source, output, shape, width, height, light, light_rgb, camera, fov, 
 
     if exr_path and turntable is not None:
         raise KesclError("--exr writes one image; leave it out with --turntable.")
+    stem = Path(output)
+    frame_paths = [stem.with_name(f"{stem.stem}-{k:03d}.png") for k in range(turntable or 0)] if frames else []
+    check_outputs([output, exr_path, *frame_paths], [source, env], force=force)
     if Path(output).suffix.lower() != ".png":  # the container always matches the name
         raise KesclError(f"{output}: render writes PNG images, so the name must end in .png, not "
                          f"'{Path(output).suffix}'; for linear radiance add --exr NAME.exr.")
     if exr_path and Path(exr_path).suffix.lower() != ".exr":
         raise KesclError(f"{exr_path}: --exr writes an OpenEXR image, so the name must end in .exr.")
-    stem = Path(output)
-    frame_paths = [stem.with_name(f"{stem.stem}-{k:03d}.png") for k in range(turntable or 0)] if frames else []
-    check_outputs([output, exr_path, *frame_paths], [source, env], force=force)
     scene = dict(shape=shape, width=width, height=height, view_dir=_direction(camera, "camera"),
                  light_dir=None if light is None else _direction(light, "light"), fov=math.radians(fov),
                  spp=spp, light_rgb=light_rgb, env=env, env_lights=env_lights, env_scale=env_scale,

@@ -203,6 +203,8 @@ def run_capture(out_path, plan: str | None = None, port: str | None = None, *, r
     """
     echo = echo or (lambda _msg: None)
     out = Path(out_path)
+    if resume and not out.parent.is_dir():       # before locking, which would make the folder
+        raise KesclError(f"{out} has no journal to resume; start it with `kescl capture --plan ... -o {out}`.")
     with capture_lock(out):             # a second capture or resume of this name is refused at once
         return _run_locked(out, plan, port, resume=resume, reduced=reduced, sim=sim, timeout=timeout,
                            retries=retries, force=force, echo=echo)

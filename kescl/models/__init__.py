@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from pathlib import Path
@@ -45,6 +46,7 @@ def _param_schema(p: Param) -> dict:
     return {**numbers(), "minItems": 2}
 
 
+@functools.lru_cache(maxsize=1)
 def model_schema() -> dict:
     """The JSON Schema of a model file (formats/model.md), built from the registry's parameter tables."""
     per_model = [{"if": {"properties": {"model": {"const": name}}},

@@ -72,7 +72,7 @@ def _say(error) -> str:
     """A short reason in words (jsonschema's own messages quote the whole value)."""
     v, kind = error.validator, error.validator_value
     value = error.instance
-    shown = json.dumps(value) if not isinstance(value, (dict, list)) else type(value).__name__.replace(
+    shown = json.dumps(value, default=repr) if not isinstance(value, (dict, list)) else type(value).__name__.replace(
         "dict", "an object").replace("list", "a list")
     if v == "type":
         kinds = kind if isinstance(kind, list) else [kind]

@@ -60,11 +60,27 @@ def model_schema() -> dict:
             "allOf": per_model}
 
 
+def _plain(value):
+    """NumPy arrays and scalars as the JSON values they stand for (lists, floats, ints, bools)."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
 def model_from_dict(doc: dict, source: str = "model") -> Model:
     from kescl.schema import validate
 
     if not isinstance(doc, dict):
         raise KesclError(f"{source}: a model file holds one JSON object.")
+    doc = _plain(doc)                      # callers in Python may hand in NumPy arrays and scalars
     validate(doc, model_schema(), source, "the model file")
     if doc.get("format", MODEL_FORMAT) != MODEL_FORMAT:
         raise KesclError(f"{source}: 'format' is {doc.get('format')!r}, not '{MODEL_FORMAT}'.")

@@ -194,3 +194,12 @@ def test_a_247_character_output_name_works(sources):
     out = sources / ("n" * 247 + ".csv")
     r = run("export-csv", sources / "c.capture", "-o", out)
     assert r.exit_code == 0, r.output and out.exists()
+
+
+@pytest.mark.slow
+def test_export_usd_leaves_no_table_when_the_layer_fails(sources):
+    # USD cannot Export a .usdz layer: the MERL table is made first and must not be left behind.
+    out = sources / "out"
+    r = run("export-usd", sources / "m.json", "-o", out / "x.usdz", "--tables", "merl")
+    sentence(r, f"cannot write {out / 'x.usdz'}")
+    assert not out.exists() or list(out.iterdir()) == []

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import resource
 import shutil
 import signal
@@ -66,12 +67,8 @@ def run_command(case: Case, args: list[str], folder: Path, timeout: float) -> di
 
     from kescl.cli import main
 
-    argv = []
-    for a in args:
-        for name in [*case.files, *case.sparse, *case.links, *case.folders, "out.csv", "out.capture",
-                     "out.usda", "t.binary", "r.png", "f.json", "c.capture"]:
-            a = a.replace("{" + name + "}", str(folder / name))
-        argv.append(a)
+    # {name} is that file's path in the case's folder (inputs and outputs alike)
+    argv = [re.sub(r"\{([^{}/]+)\}", lambda m: str(folder / m.group(1)), a) for a in args]
     before = snapshot(folder)
     started = time.monotonic()
     signal.signal(signal.SIGALRM, _alarm)

@@ -139,3 +139,49 @@ def above_horizon_mask(theta_h, theta_d, phi_d) -> np.ndarray:
     a = np.cos(th) * np.cos(td)
     b = (np.sin(th) * np.sin(td)) * np.abs(np.cos(pd))
     return (a - b) > 0.0
+
+
+def merl_cell_corner(shape=MERL_SHAPE):
+    """Per-axis angles of the point of each bin where min(wi.z, wo.z) is largest: the lower
+    theta_h and theta_d edges (wi.z and wo.z fall with both) and the phi_d of the bin nearest
+    pi/2 (they fall with |cos phi_d|)."""
+    n_th, n_td, n_pd = shape
+    theta_h = (np.arange(n_th) / n_th) ** 2 * HALF_PI
+    theta_d = np.arange(n_td) * (HALF_PI / n_td)
+    phi_d = np.clip(HALF_PI, np.arange(n_pd) * (np.pi / n_pd), (np.arange(n_pd) + 1) * (np.pi / n_pd))
+    return theta_h, theta_d, phi_d
+
+
+def merl_above_horizon(shape=MERL_SHAPE) -> np.ndarray:
+    """The MERL horizon rule: a cell counts as above the horizon when any part of it is, i.e.
+    when its most upward point (:func:`merl_cell_corner`) has wi and wo above the surface."""
+    return above_horizon_mask(*merl_cell_corner(shape))
+
+
+def _lowest_z(th, td, pd):
+    return np.cos(th) * np.cos(td) - np.sin(th) * np.sin(td) * np.abs(np.cos(pd))
+
+
+def merl_sample_angles(i, j, k, shape=MERL_SHAPE):
+    """Per-cell sample angles (theta_h, theta_d, phi_d) of cells (i, j, k): the bin centre when
+    it is above the horizon, else (a cell only partly above) the point halfway from the cell's
+    most upward corner to where the straight path from that corner to the centre meets the
+    horizon, so the value stands for the part of the cell a renderer can see."""
+    i, j, k = (np.asarray(a) for a in (i, j, k))
+    c = [a[x] for a, x in zip(merl_bin_centers(shape), (i, j, k))]
+    e = [a[x] for a, x in zip(merl_cell_corner(shape), (i, j, k))]
+    below = _lowest_z(*c) <= 0.0
+    if not below.any():
+        return tuple(c)
+    lo, hi = np.zeros(int(below.sum())), np.ones(int(below.sum()))
+    cb, eb = [x[below] for x in c], [x[below] for x in e]
+    at = lambda t: [p + t * (q - p) for p, q in zip(eb, cb)]  # noqa: E731
+    for _ in range(60):  # bisection for the horizon crossing; z(0) > 0 >= z(1)
+        mid = 0.5 * (lo + hi)
+        up = _lowest_z(*at(mid)) > 0.0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    point = at(0.5 * lo)
+    out = [x.astype(np.float64, copy=True) for x in c]
+    for o, p in zip(out, point):
+        o[below] = p
+    return tuple(out)

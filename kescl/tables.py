@@ -138,7 +138,8 @@ def isotropize(table: AnisoTable) -> IsoTable:
 
     A non-reciprocal table's phi_d and phi_d + pi halves are averaged too, so the
     result spans phi_d over [0, pi) as the MERL format does. A lower-edge table is
-    resampled at the bin centres the MERL format uses (:func:`to_centres`).
+    resampled at the bin centres the MERL format uses (:func:`to_centres`), and a
+    cell counts as above the horizon when any part of it is (as tabulate_iso does).
     """
     n_th, _, n_td, n_pd = table.shape
     n_iso = n_pd if table.reciprocal else n_pd // 2
@@ -148,8 +149,9 @@ def isotropize(table: AnisoTable) -> IsoTable:
         rgb[i] = mean if table.reciprocal else 0.5 * (mean[:, :n_iso] + mean[:, n_iso:])
     if table.sampling == LOWER_EDGE:
         rgb = to_centres(rgb)
-    th, td, pd = geo.merl_bin_centers((n_th, n_td, n_iso))
-    valid = geo.above_horizon_mask(th, td, pd)
+    # MERL's rule: a cell counts when any part of it is above the horizon (a centre table
+    # holds 0 in the cells whose centre is below, so they read 0 rather than the marker)
+    valid = geo.merl_above_horizon((n_th, n_td, n_iso))
     rgb[~valid] = 0.0
     meta = {**table.meta, "isotropized_from": table.meta.get("path", "anisotropic table")}
     return IsoTable(rgb=rgb, valid=valid, meta=meta)

@@ -40,23 +40,30 @@ def azimuth_angles(n_azimuth: int) -> np.ndarray:
 @functools.lru_cache(maxsize=8)
 def _grid(shape: tuple[int, int, int], fold_phi_d: bool):
     """The cells to compute and their cos(theta_i), cos(theta_o) (float64), cached:
-    the grid geometry is the same for every model, so batch bakes pay for it once."""
+    the grid geometry is the same for every model, so batch bakes pay for it once.
+
+    The kernel computes the cells whose centre is above the horizon; ``edge`` lists
+    the cells only partly above (MERL's horizon rule, geometry.merl_above_horizon),
+    sampled at geometry.merl_sample_angles instead."""
     th, td, pd = geo.merl_bin_centers(shape)
-    valid = geo.above_horizon_mask(th, td, pd)
-    todo = valid.copy()
+    valid = geo.merl_above_horizon(shape)
+    todo = geo.above_horizon_mask(th, td, pd)
+    edge = valid & ~todo
     if fold_phi_d:
         todo[:, :, shape[2] // 2:] = False
+        edge[:, :, shape[2] // 2:] = False
     i, j, k = np.nonzero(todo)
     a = np.cos(th)[i] * np.cos(td)[j]
     b = np.sin(th)[i] * np.sin(td)[j] * np.cos(pd)[k]
-    out = (i, j, k, valid, (i | (j << 8) | (k << 16)).astype(np.uint32), a - b, a + b)
+    edge_cells = np.nonzero(edge)
+    out = (i, j, k, valid, (i | (j << 8) | (k << 16)).astype(np.uint32), a - b, a + b, *edge_cells)
     for arr in out:
         arr.flags.writeable = False
     return out
 
 
 def computed_cells(model: Model, shape=geo.MERL_SHAPE):
-    """(i, j, k) index arrays of the cells to compute, and the full valid mask."""
+    """(i, j, k) index arrays of the cells the kernel computes, and the full valid mask."""
     return _grid(tuple(shape), model.iso_mirror_symmetric)[:4]
 
 
@@ -85,7 +92,7 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
     dtype = np.float64 if precision == "float64" else np.float32
     az = azimuth_angles(n_azimuth)
     # cos(theta_i), cos(theta_o) per cell in float64: see tabulate_iso in drivers.cl
-    i, j, k, valid, cells, cos_i, cos_o = _grid(tuple(shape), model.iso_mirror_symmetric)
+    i, j, k, valid, cells, cos_i, cos_o, ei, ej, ek = _grid(tuple(shape), model.iso_mirror_symmetric)
     th, td, pd = geo.merl_bin_centers(shape)
 
     ctx, q = get_context(), get_queue()
@@ -119,6 +126,15 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
     check_table_values(out, model)  # the computed cells; the rest is copies and zeros
     rgb = np.zeros(shape + (3,), dtype=np.float64)
     rgb[i, j, k] = out
+    if len(ei):  # cells only partly above the horizon, at their own sample points
+        from kescl.cl.evaluate import evaluate
+
+        wi, wo = cell_directions(ei, ej, ek, az, shape)
+        # float64: these few cells must mirror exactly where the phi_d fold copies them
+        edge = evaluate(model, wi.reshape(-1, 3), wo.reshape(-1, 3), "float64")
+        edge = edge.reshape(len(ei), len(az), 3).mean(axis=1).astype(dtype)  # as the kernel's cells
+        check_table_values(edge, model)
+        rgb[ei, ej, ek] = edge
     _fill_mirror(rgb, model)
     rgb[~valid] = 0.0
     meta = {"model": model.name, "n_azimuth": n_azimuth, "precision": precision,
@@ -127,9 +143,10 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
 
 
 def cell_directions(i, j, k, az, shape=geo.MERL_SHAPE):
-    """(wi, wo) of shape (len(i), len(az), 3) at the bins' sample points and rotations az."""
-    th, td, pd = geo.merl_bin_centers(shape)
-    return geo.half_diff_to_dirs(th[i][:, None], az[None, :], td[j][:, None], pd[k][:, None])
+    """(wi, wo) of shape (len(i), len(az), 3) at the bins' sample points and rotations az
+    (the centre, or for a cell only partly above the horizon geometry.merl_sample_angles)."""
+    th, td, pd = geo.merl_sample_angles(i, j, k, shape)
+    return geo.half_diff_to_dirs(th[:, None], az[None, :], td[:, None], pd[:, None])
 
 
 def tabulate_iso_reference(model: Model, i, j, k, n_azimuth: int = DEFAULT_AZIMUTHS,

@@ -31,7 +31,7 @@ def test_tabulate_writes_a_merl_table(tmp_path, satin):
     r = run("tabulate", str(satin), "-o", str(out), "--azimuths", "8")
     assert r.exit_code == 0, r.output
     assert out.stat().st_size == 34_992_012
-    assert read_merl(out).valid.sum() == 1_096_216
+    assert read_merl(out).valid.sum() == 1_114_044  # cells any part of which is above the horizon
 
 
 def one_sentence_error(result, *fragments):
@@ -78,7 +78,7 @@ def test_info_describes_models_and_tables(tmp_path, satin):
     out = tmp_path / "t.binary"
     run("tabulate", str(satin), "-o", str(out), "--azimuths", "8")
     r = run("info", str(out))
-    assert r.exit_code == 0 and "(90, 90, 180)" in r.output and "1,096,216" in r.output
+    assert r.exit_code == 0 and "(90, 90, 180)" in r.output and "1,114,044" in r.output
     out.write_bytes(out.read_bytes()[:1000])
     one_sentence_error(run("info", str(out)), "truncated")
 

@@ -77,10 +77,14 @@ def test_isotropized_table_is_the_rotation_average(files):
     from kescl.tables import CENTRE
 
     model = example_model("kes")
+    from kescl import geometry as geo
+
     iso = isotropize(tabulate_aniso(model, ANISO_SHAPE, sampling=CENTRE))
     direct = tabulate_iso(model, 8, shape=(8, 8, 12), show_progress=False)
     np.testing.assert_array_equal(iso.valid, direct.valid)
-    np.testing.assert_allclose(iso.rgb, direct.rgb, rtol=2e-6, atol=1e-12)
+    centre_up = geo.above_horizon_mask(*geo.merl_bin_centers((8, 8, 12)))
+    np.testing.assert_allclose(iso.rgb[centre_up], direct.rgb[centre_up], rtol=2e-6, atol=1e-12)
+    assert np.all(iso.rgb[~centre_up] == 0)  # a centre table has no value where its centre is below
     fine = (32, 64, 32, 48)  # interpolation error shrinks with the bins
     resampled = isotropize(tabulate_aniso(model, fine))
     ref = tabulate_iso(model, 32, shape=(32, 32, 48), show_progress=False)

@@ -25,7 +25,7 @@ def test_demo_writes_every_output(tmp_path):
     model = load_model(out / "satin-kes.json")
     assert model.name == "kes" and model.provenance["fit"]["mode"] == "seed"
     merl = read_merl(out / "satin-kes.binary")
-    assert merl.valid.sum() == 1_096_216 and np.all(np.isfinite(merl.rgb))
+    assert merl.valid.sum() == 1_114_044  # cells any part of which is above the horizon and np.all(np.isfinite(merl.rgb))
     exr = read_exr_table(out / "satin-kes.exr")
     np.testing.assert_allclose(exr.rgb, merl.rgb.astype(np.float32), rtol=0, atol=0)
     aniso = read_aniso(out / "satin-kes.bsdf")

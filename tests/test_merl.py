@@ -152,3 +152,32 @@ def test_golden_file_bytes(tmp_path):
     back = read_merl(GOLDEN)
     np.testing.assert_array_equal(back.valid, golden_table().valid)
     np.testing.assert_allclose(back.rgb, golden_table().rgb, rtol=1e-15)
+
+
+def test_horizon_rule_a_cell_counts_when_any_part_is_above():
+    """Grazing pairs above the surface never read "Below horizon" where the model is non-zero
+    (with the centre rule 27 of 4,999 did), and a partly-above cell's sample point is above the
+    horizon and inside its own bin."""
+    from kescl.cl.evaluate import evaluate
+    from kescl.tabulate import tabulate_iso
+
+    model = example_model("kes")
+    table = tabulate_iso(model, 4, show_progress=False)
+    rng = np.random.default_rng(11)
+    n = 5000
+    ti, to = np.radians(rng.uniform(70, 89.9, n)), np.radians(rng.uniform(70, 89.9, n))
+    pi_, po = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
+    wi, wo = geo.angles_to_dirs(ti, pi_, to, po)
+    f = evaluate(model, wi, wo)
+    marked = np.all(lookup(table, ti, pi_, to, po) < 0, axis=1) & np.any(f > 0, axis=1)
+    assert marked.sum() == 0
+    edge = geo.merl_above_horizon() & ~geo.above_horizon_mask(*geo.merl_bin_centers())
+    i, j, k = np.nonzero(edge)
+    assert len(i) > 10_000
+    th, td, pd = geo.merl_sample_angles(i, j, k)
+    a, b = np.cos(th) * np.cos(td), np.sin(th) * np.sin(td) * np.abs(np.cos(pd))
+    assert np.all(a - b > 0)
+    np.testing.assert_array_equal(geo.merl_theta_h_index(th), i)
+    np.testing.assert_array_equal(geo.merl_theta_d_index(td), j)
+    np.testing.assert_array_equal(geo.merl_phi_d_index(pd), k)
+    assert np.all(table.valid[edge]) and np.all(table.rgb[edge] > 0)

@@ -120,3 +120,22 @@ def test_exr_with_a_wrong_channel_set(good_exr, tmp_path):
 def test_exr_with_sizes_as_strings(good_exr, tmp_path):
     path = rewritten(good_exr, tmp_path / "str.exr", lambda h: h.update({"kescl:nThetaH": "8"}))
     refused(path, "kescl:nThetaH", "not integers")
+
+
+def test_sparse_aniso_with_a_valid_header_is_scanned_in_bounded_memory(tmp_path):
+    """A 1.9 GB sparse table under MoonRay's limit: read slab by slab (no mapping left
+    resident), refused because it holds no value at all."""
+    import subprocess
+    import sys
+
+    shape = (90, 360, 45, 90)
+    path = sparse(tmp_path / "zeros.bsdf", struct.pack("<5i", *shape, 1), aniso_io.aniso_size(shape))
+    code = ("import resource, sys\n"
+            "from kescl.errors import KesclError\n"
+            "from kescl.io.aniso import read_aniso\n"
+            "try:\n    read_aniso(sys.argv[1])\nexcept KesclError as e:\n    print(e)\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True,
+                         timeout=300).stdout.splitlines()
+    assert "every cell holds 0" in out[0] and str(path) in out[0]
+    assert int(out[1]) < 400_000, f"peak RSS {int(out[1]) / 1024:.0f} MB"  # ru_maxrss is in KiB

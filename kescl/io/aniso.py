@@ -142,9 +142,10 @@ def read_aniso_header(path: str | os.PathLike) -> tuple[tuple[int, int, int, int
     return tuple(words[:4]), bool(words[4])
 
 
-def check_values(rgb: np.ndarray, where: str) -> None:
-    """Refuse NaN, Inf and negative values, one theta_h slab at a time (large tables are mapped)."""
-    for i, slab in enumerate(rgb):
+def check_values(rgb: np.ndarray, where: str, first: int = 0) -> None:
+    """Refuse NaN, Inf and negative values, one theta_h slab at a time (large tables are mapped);
+    ``first`` is the theta_h index of rgb[0], for the message."""
+    for i, slab in enumerate(rgb, start=first):
         if not np.all(np.isfinite(slab)):
             raise KesclError(f"{where}: the table holds NaN or Inf values (theta_h index {i}); "
                              "it is damaged.")
@@ -153,11 +154,28 @@ def check_values(rgb: np.ndarray, where: str) -> None:
                              "no BRDF has; it is damaged or not an anisotropic table.")
 
 
+def _scan_file(path: Path, shape) -> None:
+    """check_values over the file, one theta_h slab at a time by plain reads: a memory map
+    would keep every page it touched resident, up to the whole 6 GB table. A table that is
+    0 everywhere (no BRDF value at all: an empty or sparse file) is refused too."""
+    slab = math.prod(shape[1:]) * 3
+    lit = False
+    with open(path, "rb") as fh:
+        fh.seek(HEADER_BYTES)
+        for i in range(shape[0]):
+            values = np.frombuffer(fh.read(4 * slab), dtype="<f4")
+            check_values(values[None], f"{path}", first=i)
+            lit = lit or bool(values.any())
+    if not lit:
+        raise KesclError(f"{path}: every cell holds 0, so the table has no BRDF value at all; it "
+                         "is empty or damaged.")
+
+
 def read_aniso(path: str | os.PathLike) -> AnisoTable:
     """Read an anisotropic table; rgb is a read-only float32 memory map (tables reach 6 GB)."""
     shape, reciprocal = read_aniso_header(path)
+    _scan_file(Path(path), shape)
     rgb = np.memmap(path, dtype="<f4", mode="r", offset=HEADER_BYTES, shape=shape + (3,))
-    check_values(rgb, str(path))
     return AnisoTable(rgb=rgb, reciprocal=reciprocal, meta={"format": "aniso", "path": str(path)},
                       sampling=read_sampling(path))
 

@@ -126,13 +126,11 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
     check_table_values(out, model)  # the computed cells; the rest is copies and zeros
     rgb = np.zeros(shape + (3,), dtype=np.float64)
     rgb[i, j, k] = out
-    if len(ei):  # cells only partly above the horizon, at their own sample points
-        from kescl.cl.evaluate import evaluate
-
-        wi, wo = cell_directions(ei, ej, ek, az, shape)
-        # float64: these few cells must mirror exactly where the phi_d fold copies them
-        edge = evaluate(model, wi.reshape(-1, 3), wo.reshape(-1, 3), "float64")
-        edge = edge.reshape(len(ei), len(az), 3).mean(axis=1).astype(dtype)  # as the kernel's cells
+    if len(ei):  # cells only partly above the horizon (about 1%), at their own sample points:
+        # the float64 reference, since they are grazing (the kernel gets its grazing cosines
+        # in float64 from the host, which per-cell sample points cannot share) and a second
+        # kernel build for 1% of the cells would cost more than it saves
+        edge = tabulate_iso_reference(model, ei, ej, ek, n_azimuth, shape).astype(dtype)
         check_table_values(edge, model)
         rgb[ei, ej, ek] = edge
     _fill_mirror(rgb, model)

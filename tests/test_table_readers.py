@@ -133,9 +133,11 @@ def test_sparse_aniso_with_a_valid_header_is_scanned_in_bounded_memory(tmp_path)
     code = ("import resource, sys\n"
             "from kescl.errors import KesclError\n"
             "from kescl.io.aniso import read_aniso\n"
+            "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
             "try:\n    read_aniso(sys.argv[1])\nexcept KesclError as e:\n    print(e)\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before)\n")
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True,
                          timeout=300).stdout.splitlines()
     assert "every cell holds 0" in out[0] and str(path) in out[0]
-    assert int(out[1]) < 400_000, f"peak RSS {int(out[1]) / 1024:.0f} MB"  # ru_maxrss is in KiB
+    # the growth of the peak while reading (ru_maxrss is in KiB): one slab, not the file
+    assert int(out[1]) < 300_000, f"peak RSS grew by {int(out[1]) / 1024:.0f} MB"

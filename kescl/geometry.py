@@ -162,26 +162,45 @@ def _lowest_z(th, td, pd):
     return np.cos(th) * np.cos(td) - np.sin(th) * np.sin(td) * np.abs(np.cos(pd))
 
 
-def merl_sample_angles(i, j, k, shape=MERL_SHAPE):
-    """Per-cell sample angles (theta_h, theta_d, phi_d) of cells (i, j, k): the bin centre when
-    it is above the horizon, else (a cell only partly above) the point halfway from the cell's
-    most upward corner to where the straight path from that corner to the centre meets the
-    horizon, so the value stands for the part of the cell a renderer can see."""
+MAX_EDGE_LEVEL = 40
+
+
+def merl_level_angles(level: int, shape=MERL_SHAPE):
+    """Per-axis angles of the points a fraction 2^-level of the way from each bin's most upward
+    corner (:func:`merl_cell_corner`) to its centre; level 0 is the centres. Per axis, so one
+    level's cells share the tabulation kernel's axis tables."""
+    t = 0.5 ** level
+    return tuple(e + t * (c - e) for e, c in zip(merl_cell_corner(shape), merl_bin_centers(shape)))
+
+
+def merl_edge_levels(i, j, k, shape=MERL_SHAPE) -> np.ndarray:
+    """Per cell, the level (:func:`merl_level_angles`) it is sampled at: 0 when its centre is
+    above the horizon, else the smallest level >= 1 whose point is (a cell only partly above:
+    level 1 is halfway from the corner to the centre)."""
     i, j, k = (np.asarray(a) for a in (i, j, k))
-    c = [a[x] for a, x in zip(merl_bin_centers(shape), (i, j, k))]
-    e = [a[x] for a, x in zip(merl_cell_corner(shape), (i, j, k))]
-    below = _lowest_z(*c) <= 0.0
-    if not below.any():
-        return tuple(c)
-    lo, hi = np.zeros(int(below.sum())), np.ones(int(below.sum()))
-    cb, eb = [x[below] for x in c], [x[below] for x in e]
-    at = lambda t: [p + t * (q - p) for p, q in zip(eb, cb)]  # noqa: E731
-    for _ in range(60):  # bisection for the horizon crossing; z(0) > 0 >= z(1)
-        mid = 0.5 * (lo + hi)
-        up = _lowest_z(*at(mid)) > 0.0
-        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
-    point = at(0.5 * lo)
-    out = [x.astype(np.float64, copy=True) for x in c]
-    for o, p in zip(out, point):
-        o[below] = p
+    level = np.zeros(i.shape, dtype=np.int64)
+    todo = np.ones(i.shape, dtype=bool)
+    for m in range(MAX_EDGE_LEVEL + 1):
+        th, td, pd = merl_level_angles(m, shape)
+        up = todo & (_lowest_z(th[i], td[j], pd[k]) > 0.0)
+        level[up] = m
+        todo &= ~up
+        if not todo.any():
+            break
+    level[todo] = MAX_EDGE_LEVEL  # corner exactly on the horizon: as close to it as we go
+    return level
+
+
+def merl_sample_angles(i, j, k, shape=MERL_SHAPE):
+    """Per-cell sample angles (theta_h, theta_d, phi_d) of cells (i, j, k): the centre when it
+    is above the horizon, else the first point above it on the way from the cell's most upward
+    corner to its centre (:func:`merl_edge_levels`), so the value stands for the part of the
+    cell a renderer can see."""
+    i, j, k = (np.asarray(a) for a in (i, j, k))
+    level = merl_edge_levels(i, j, k, shape)
+    out = [np.empty(i.shape) for _ in range(3)]
+    for m in np.unique(level):
+        sel = level == m
+        for o, axis, idx in zip(out, merl_level_angles(int(m), shape), (i, j, k)):
+            o[sel] = axis[idx[sel]]
     return tuple(out)

@@ -37,34 +37,47 @@ def azimuth_angles(n_azimuth: int) -> np.ndarray:
     return (np.arange(n_azimuth) + 0.5) * (np.pi / n_azimuth)
 
 
-@functools.lru_cache(maxsize=8)
-def _grid(shape: tuple[int, int, int], fold_phi_d: bool):
-    """The cells to compute and their cos(theta_i), cos(theta_o) (float64), cached:
-    the grid geometry is the same for every model, so batch bakes pay for it once.
-
-    The kernel computes the cells whose centre is above the horizon; ``edge`` lists
-    the cells only partly above (MERL's horizon rule, geometry.merl_above_horizon),
-    sampled at geometry.merl_sample_angles instead."""
-    th, td, pd = geo.merl_bin_centers(shape)
-    valid = geo.merl_above_horizon(shape)
-    todo = geo.above_horizon_mask(th, td, pd)
-    edge = valid & ~todo
-    if fold_phi_d:
-        todo[:, :, shape[2] // 2:] = False
-        edge[:, :, shape[2] // 2:] = False
-    i, j, k = np.nonzero(todo)
+def _cell_cosines(axes, i, j, k):
+    """cos(theta_i), cos(theta_o) of cells in float64 (see tabulate_iso in drivers.cl)."""
+    th, td, pd = axes
     a = np.cos(th)[i] * np.cos(td)[j]
     b = np.sin(th)[i] * np.sin(td)[j] * np.cos(pd)[k]
-    edge_cells = np.nonzero(edge)
-    out = (i, j, k, valid, (i | (j << 8) | (k << 16)).astype(np.uint32), a - b, a + b, *edge_cells)
-    for arr in out:
-        arr.flags.writeable = False
-    return out
+    return a - b, a + b
+
+
+@functools.lru_cache(maxsize=8)
+def _grid(shape: tuple[int, int, int], fold_phi_d: bool):
+    """The kernel launches' cells, cached (the grid geometry is the same for every model,
+    so batch bakes pay for it once): (valid mask, [(axes, i, j, k, packed, cos_i, cos_o)]).
+
+    A cell counts when any part of it is above the horizon (geometry.merl_above_horizon);
+    the first group is the cells whose centre is, at the centres; then one group per
+    sample level (geometry.merl_edge_levels) of the cells only partly above, each with its
+    own per-axis angles, so every cell goes through the same kernel."""
+    valid = geo.merl_above_horizon(shape)
+    todo = valid.copy()
+    if fold_phi_d:
+        todo[:, :, shape[2] // 2:] = False
+    i, j, k = np.nonzero(todo)
+    level = geo.merl_edge_levels(i, j, k, shape)
+    groups = []
+    for m in np.unique(level):
+        sel = level == m
+        axes = geo.merl_level_angles(int(m), shape)
+        gi, gj, gk = i[sel], j[sel], k[sel]
+        cos_i, cos_o = _cell_cosines(axes, gi, gj, gk)
+        group = (axes, gi, gj, gk, (gi | (gj << 8) | (gk << 16)).astype(np.uint32), cos_i, cos_o)
+        for arr in (*axes, *group[1:]):
+            arr.flags.writeable = False
+        groups.append(group)
+    valid.flags.writeable = False
+    return valid, tuple(groups)
 
 
 def computed_cells(model: Model, shape=geo.MERL_SHAPE):
     """(i, j, k) index arrays of the cells the kernel computes, and the full valid mask."""
-    return _grid(tuple(shape), model.iso_mirror_symmetric)[:4]
+    valid, groups = _grid(tuple(shape), model.iso_mirror_symmetric)
+    return (*(np.concatenate([g[n] for g in groups]) for n in (1, 2, 3)), valid)
 
 
 def _fill_mirror(rgb: np.ndarray, model: Model) -> None:
@@ -91,48 +104,39 @@ def tabulate_iso(model: Model, n_azimuth: int = DEFAULT_AZIMUTHS, precision: str
 
     dtype = np.float64 if precision == "float64" else np.float32
     az = azimuth_angles(n_azimuth)
-    # cos(theta_i), cos(theta_o) per cell in float64: see tabulate_iso in drivers.cl
-    i, j, k, valid, cells, cos_i, cos_o, ei, ej, ek = _grid(tuple(shape), model.iso_mirror_symmetric)
-    th, td, pd = geo.merl_bin_centers(shape)
+    valid, groups = _grid(tuple(shape), model.iso_mirror_symmetric)
 
     ctx, q = get_context(), get_queue()
     prog = program_for(model, precision == "float64")
     mf = cl.mem_flags
     to_dev = lambda a, t=dtype: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
                                           hostbuf=np.ascontiguousarray(a, dtype=t))
-    axes = [to_dev(f(a)) for a in (th, td, pd) for f in (np.sin, np.cos)]
     pbuf = to_dev(model.pack())
     weight = dtype(1.0 / n_azimuth)
     kern = cl.Kernel(prog, "tabulate_iso")
 
-    out = np.zeros((len(cells), 3), dtype=dtype)
-    chunks = range(0, len(cells), CELLS_PER_LAUNCH)
-    with progress(total=len(cells) * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
-                  unit_scale=True, enabled=show_progress) as bar:
-        for start in chunks:
-            part = cells[start:start + CELLS_PER_LAUNCH]
-            cbuf = to_dev(part, np.uint32)
-            cib = to_dev(cos_i[start:start + CELLS_PER_LAUNCH])
-            cob = to_dev(cos_o[start:start + CELLS_PER_LAUNCH])
-            acc = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
-                            hostbuf=np.zeros((len(part), 3), dtype=dtype))
-            for a in az:
-                kern(q, (len(part),), None, cbuf, cib, cob, *axes, dtype(np.sin(a)), dtype(np.cos(a)),
-                     weight, pbuf, acc)
-                q.finish()
-                bar.update(len(part))
-            cl.enqueue_copy(q, out[start:start + len(part)], acc)
-
-    check_table_values(out, model)  # the computed cells; the rest is copies and zeros
     rgb = np.zeros(shape + (3,), dtype=np.float64)
-    rgb[i, j, k] = out
-    if len(ei):  # cells only partly above the horizon (about 1%), at their own sample points:
-        # the float64 reference, since they are grazing (the kernel gets its grazing cosines
-        # in float64 from the host, which per-cell sample points cannot share) and a second
-        # kernel build for 1% of the cells would cost more than it saves
-        edge = tabulate_iso_reference(model, ei, ej, ek, n_azimuth, shape).astype(dtype)
-        check_table_values(edge, model)
-        rgb[ei, ej, ek] = edge
+    total = sum(len(g[4]) for g in groups) * n_azimuth
+    with progress(total=total, desc=f"tabulate {model.name}", unit="eval",
+                  unit_scale=True, enabled=show_progress) as bar:
+        for axes_angles, i, j, k, cells, cos_i, cos_o in groups:
+            axes = [to_dev(f(a)) for a in axes_angles for f in (np.sin, np.cos)]
+            out = np.zeros((len(cells), 3), dtype=dtype)
+            for start in range(0, len(cells), CELLS_PER_LAUNCH):
+                part = cells[start:start + CELLS_PER_LAUNCH]
+                cbuf = to_dev(part, np.uint32)
+                cib = to_dev(cos_i[start:start + CELLS_PER_LAUNCH])
+                cob = to_dev(cos_o[start:start + CELLS_PER_LAUNCH])
+                acc = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
+                                hostbuf=np.zeros((len(part), 3), dtype=dtype))
+                for a in az:
+                    kern(q, (len(part),), None, cbuf, cib, cob, *axes, dtype(np.sin(a)),
+                         dtype(np.cos(a)), weight, pbuf, acc)
+                    q.finish()
+                    bar.update(len(part))
+                cl.enqueue_copy(q, out[start:start + len(part)], acc)
+            check_table_values(out, model)  # the computed cells; the rest is copies and zeros
+            rgb[i, j, k] = out
     _fill_mirror(rgb, model)
     rgb[~valid] = 0.0
     meta = {"model": model.name, "n_azimuth": n_azimuth, "precision": precision,

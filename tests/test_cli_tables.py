@@ -119,7 +119,8 @@ def test_bench_prints_json_lines_with_the_required_keys():
     line = json.loads(r.output.strip().splitlines()[-1])
     for key in ("name", "cells", "evals_per_s", "reference_evals_per_s", "speedup", "max_rel_err"):
         assert key in line
-    assert line["cells"] == 548_108 and line["max_rel_err"] < 1e-5 and line["speedup"] > 1
+    # 548,108 cells whose centre is above the horizon + 8,914 only partly above (phi_d folded)
+    assert line["cells"] == 557_022 and line["max_rel_err"] < 1e-5 and line["speedup"] > 1
 
 
 def test_errors_reach_the_terminal_without_a_traceback(tmp_path):

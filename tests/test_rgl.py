@@ -16,7 +16,6 @@ from click.testing import CliRunner
 from kescl.cli import main
 from kescl.errors import KesclError
 from kescl.io import registry
-from kescl.io.dispatch import tabulate_model
 from kescl.io.rgl import Warp2D, read_rgl, read_tensor_file, write_tensor_file
 from kescl.models import load_model
 from kescl.presets import example_model

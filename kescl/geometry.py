@@ -143,6 +143,71 @@ def above_horizon_mask(theta_h, theta_d, phi_d) -> np.ndarray:
     return (a - b) > 0.0
 
 
+def merl_cell_corner(shape=MERL_SHAPE):
+    """Per-axis angles of the point of each bin where min(wi.z, wo.z) is largest: the lower
+    theta_h and theta_d edges (wi.z and wo.z fall with both) and the phi_d of the bin nearest
+    pi/2 (they fall with |cos phi_d|)."""
+    n_th, n_td, n_pd = shape
+    theta_h = (np.arange(n_th) / n_th) ** 2 * HALF_PI
+    theta_d = np.arange(n_td) * (HALF_PI / n_td)
+    phi_d = np.clip(HALF_PI, np.arange(n_pd) * (np.pi / n_pd), (np.arange(n_pd) + 1) * (np.pi / n_pd))
+    return theta_h, theta_d, phi_d
+
+
+def merl_above_horizon(shape=MERL_SHAPE) -> np.ndarray:
+    """The MERL horizon rule: a cell counts as above the horizon when any part of it is, i.e.
+    when its most upward point (:func:`merl_cell_corner`) has wi and wo above the surface."""
+    return above_horizon_mask(*merl_cell_corner(shape))
+
+
+def _lowest_z(th, td, pd):
+    return np.cos(th) * np.cos(td) - np.sin(th) * np.sin(td) * np.abs(np.cos(pd))
+
+
+MAX_EDGE_LEVEL = 40
+
+
+def merl_level_angles(level: int, shape=MERL_SHAPE):
+    """Per-axis angles of the points a fraction 2^-level of the way from each bin's most upward
+    corner (:func:`merl_cell_corner`) to its centre; level 0 is the centres. Per axis, so one
+    level's cells share the tabulation kernel's axis tables."""
+    t = 0.5 ** level
+    return tuple(e + t * (c - e) for e, c in zip(merl_cell_corner(shape), merl_bin_centers(shape)))
+
+
+def merl_edge_levels(i, j, k, shape=MERL_SHAPE) -> np.ndarray:
+    """Per cell, the level (:func:`merl_level_angles`) it is sampled at: 0 when its centre is
+    above the horizon, else the smallest level >= 1 whose point is (a cell only partly above:
+    level 1 is halfway from the corner to the centre)."""
+    i, j, k = (np.asarray(a) for a in (i, j, k))
+    level = np.zeros(i.shape, dtype=np.int64)
+    todo = np.ones(i.shape, dtype=bool)
+    for m in range(MAX_EDGE_LEVEL + 1):
+        th, td, pd = merl_level_angles(m, shape)
+        up = todo & (_lowest_z(th[i], td[j], pd[k]) > 0.0)
+        level[up] = m
+        todo &= ~up
+        if not todo.any():
+            break
+    level[todo] = MAX_EDGE_LEVEL  # corner exactly on the horizon: as close to it as we go
+    return level
+
+
+def merl_sample_angles(i, j, k, shape=MERL_SHAPE):
+    """Per-cell sample angles (theta_h, theta_d, phi_d) of cells (i, j, k): the centre when it
+    is above the horizon, else the first point above it on the way from the cell's most upward
+    corner to its centre (:func:`merl_edge_levels`), so the value stands for the part of the
+    cell a renderer can see."""
+    i, j, k = (np.asarray(a) for a in (i, j, k))
+    level = merl_edge_levels(i, j, k, shape)
+    out = [np.empty(i.shape) for _ in range(3)]
+    for m in np.unique(level):
+        sel = level == m
+        for o, axis, idx in zip(out, merl_level_angles(int(m), shape), (i, j, k)):
+            o[sel] = axis[idx[sel]]
+    return tuple(out)
+
+
 # --- sample angles -------------------------------------------------------------------------
 #
 # The seed's specular plane (its Step 1 poses): light, camera and normal in one plane, light

@@ -69,27 +69,60 @@ def azimuth_angles(n_azimuth: int) -> np.ndarray:
     return (np.arange(n_azimuth) + 0.5) * (np.pi / n_azimuth)
 
 
+def _cell_cosines(axes, i, j, k):
+    """cos(theta_i), cos(theta_o) of cells in float64 (see tabulate_iso in drivers.cl)."""
+    th, td, pd = axes
+    a = np.cos(th)[i] * np.cos(td)[j]
+    b = np.sin(th)[i] * np.sin(td)[j] * np.cos(pd)[k]
+    return a - b, a + b
+
+
 @functools.lru_cache(maxsize=8)
 def _grid(shape: tuple[int, int, int], fold_phi_d: bool):
-    """The cells to compute and their cos(theta_i), cos(theta_o) (float64), cached:
-    the grid geometry is the same for every model, so batch bakes pay for it once."""
-    th, td, pd = geo.merl_bin_centers(shape)
-    valid = geo.above_horizon_mask(th, td, pd)
+    """The kernel launches' cells, cached (the grid geometry is the same for every model,
+    so batch bakes pay for it once): (valid mask, [(axes, i, j, k, packed, cos_i, cos_o)]).
+
+    A cell counts when any part of it is above the horizon (geometry.merl_above_horizon);
+    the first group is the cells whose centre is, at the centres; then one group per
+    sample level (geometry.merl_edge_levels) of the cells only partly above, each with its
+    own per-axis angles, so every cell goes through the same kernel."""
+    valid = geo.merl_above_horizon(shape)
     todo = valid.copy()
     if fold_phi_d:
         todo[:, :, (shape[2] + 1) // 2:] = False  # an odd axis computes its middle bin
     i, j, k = np.nonzero(todo)
-    a = np.cos(th)[i] * np.cos(td)[j]
-    b = np.sin(th)[i] * np.sin(td)[j] * np.cos(pd)[k]
-    out = (i, j, k, valid, (i | (j << 8) | (k << 16)).astype(np.uint32), a - b, a + b)
-    for arr in out:
+    level = geo.merl_edge_levels(i, j, k, shape)
+    groups = []
+    for m in np.unique(level):
+        sel = level == m
+        axes = geo.merl_level_angles(int(m), shape)
+        gi, gj, gk = i[sel], j[sel], k[sel]
+        cos_i, cos_o = _cell_cosines(axes, gi, gj, gk)
+        group = (axes, gi, gj, gk, (gi | (gj << 8) | (gk << 16)).astype(np.uint32), cos_i, cos_o)
+        for arr in (*axes, *group[1:]):
+            arr.flags.writeable = False
+        groups.append(group)
+    valid.flags.writeable = False
+    return valid, tuple(groups)
+
+
+@functools.lru_cache(maxsize=8)
+def _computed(shape: tuple[int, int, int], fold_phi_d: bool):
+    """Every computed cell, the groups of :func:`_grid` end to end: (i, j, k) and their
+    sample angles (theta_h, theta_d, phi_d) per cell, for the kernels that read per-cell
+    geometry (the grid path) rather than per-axis tables."""
+    _, groups = _grid(shape, fold_phi_d)
+    ijk = [np.concatenate([g[n] for g in groups]) for n in (1, 2, 3)]
+    angles = [np.concatenate([g[0][a][g[1 + a]] for g in groups]) for a in range(3)]
+    for arr in (*ijk, *angles):
         arr.flags.writeable = False
-    return out
+    return (*ijk, *angles)
 
 
 def computed_cells(model: Model, shape=geo.MERL_SHAPE):
-    """(i, j, k) index arrays of the cells to compute, and the full valid mask."""
-    return _grid(tuple(shape), model.iso_mirror_symmetric)[:4]
+    """(i, j, k) index arrays of the cells the kernel computes, and the full valid mask."""
+    shape = tuple(shape)
+    return (*_computed(shape, model.iso_mirror_symmetric)[:3], _grid(shape, model.iso_mirror_symmetric)[0])
 
 
 def _fill_mirror(rgb: np.ndarray, model: Model) -> None:
@@ -154,12 +187,12 @@ class _IsoGridPlan:
         from kescl.cl.context import get_context
 
         ctx, mf = get_context(), cl.mem_flags
-        i, j, k, valid, *_ = _grid(shape, fold)
-        th, td, pd = geo.merl_bin_centers(shape)
+        valid = _grid(shape, fold)[0]
+        i, j, k, th, td, pd = _computed(shape, fold)   # per-cell sample angles (centres, or partly-above points)
         n_td, n_pd = shape[1], shape[2]
         dest = ((i * n_td + j) * n_pd + k).astype(np.uint32)
         dest2 = ((i * n_td + j) * n_pd + (n_pd - 1 - k)).astype(np.uint32) if fold else dest
-        geom = padded(grid_planes(th[i], td[j], pd[k]), GRID_PAD)
+        geom = padded(grid_planes(th, td, pd), GRID_PAD)
         self.n_cells, self.n_pad = len(i), geom.shape[1]
         up = lambda a, t: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
                                     hostbuf=np.ascontiguousarray(a, dtype=t))
@@ -257,9 +290,10 @@ def _tabulate_iso_grid(model: Model, prog, n_azimuth: int, dtype, shape, bar) ->
 
 class _IsoScalarPlan:
     """Device buffers of the one-launch-per-rotation path, made once per shape and reused:
-    per-axis sines and cosines, and per chunk of cells their packed indices, their
-    cos(theta_i), cos(theta_o) (float64 on the host: see tabulate_iso in drivers.cl)
-    and the accumulator."""
+    per sample level of :func:`_grid` its per-axis sines and cosines, and per chunk of its
+    cells their packed indices, their cos(theta_i), cos(theta_o) (float64 on the host: see
+    tabulate_iso in drivers.cl) and the accumulator. ``chunks`` holds (axes, offset, n,
+    cells, cos_i, cos_o, acc), offset counting cells in :func:`_computed` order."""
 
     def __init__(self, shape, fold: bool, dtype):
         import pyopencl as cl
@@ -269,15 +303,17 @@ class _IsoScalarPlan:
         ctx, mf = get_context(), cl.mem_flags
         up = lambda a, t=dtype: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
                                           hostbuf=np.ascontiguousarray(a, dtype=t))
-        i, j, k, valid, cells, cos_i, cos_o = _grid(shape, fold)
-        th, td, pd = geo.merl_bin_centers(shape)
-        self.axes = [up(f(a)) for a in (th, td, pd) for f in (np.sin, np.cos)]
         self.chunks = []
-        for start in range(0, len(cells), CELLS_PER_LAUNCH):
-            part = slice(start, start + CELLS_PER_LAUNCH)
-            n = len(cells[part])
-            acc = cl.Buffer(ctx, mf.READ_WRITE, n * 3 * np.dtype(dtype).itemsize)
-            self.chunks.append((start, n, up(cells[part], np.uint32), up(cos_i[part]), up(cos_o[part]), acc))
+        offset = 0
+        for axes_angles, _, _, _, cells, cos_i, cos_o in _grid(shape, fold)[1]:
+            axes = [up(f(a)) for a in axes_angles for f in (np.sin, np.cos)]
+            for start in range(0, len(cells), CELLS_PER_LAUNCH):
+                part = slice(start, start + CELLS_PER_LAUNCH)
+                n = len(cells[part])
+                acc = cl.Buffer(ctx, mf.READ_WRITE, n * 3 * np.dtype(dtype).itemsize)
+                self.chunks.append((axes, offset + start, n, up(cells[part], np.uint32), up(cos_i[part]),
+                                    up(cos_o[part]), acc))
+            offset += len(cells)
 
 
 @functools.lru_cache(maxsize=4)
@@ -292,7 +328,7 @@ def _tabulate_iso_scalar(model: Model, prog, n_azimuth: int, dtype, shape, bar) 
     from kescl.cl.context import get_context, get_queue
 
     az = azimuth_angles(n_azimuth)
-    i, j, k, *_ = _grid(tuple(shape), model.iso_mirror_symmetric)
+    i, j, k = _computed(tuple(shape), model.iso_mirror_symmetric)[:3]
     plan = _iso_scalar_plan(tuple(shape), model.iso_mirror_symmetric, np.dtype(dtype).str)
     q = get_queue()
     pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
@@ -300,10 +336,10 @@ def _tabulate_iso_scalar(model: Model, prog, n_azimuth: int, dtype, shape, bar) 
     weight = dtype(1.0 / n_azimuth)
     kern = _kernel(prog, "tabulate_iso")
     out = np.empty((len(i), 3), dtype=dtype)
-    for start, n, cbuf, cib, cob, acc in plan.chunks:
+    for axes, start, n, cbuf, cib, cob, acc in plan.chunks:
         cl.enqueue_fill_buffer(q, acc, dtype(0), 0, n * 3 * np.dtype(dtype).itemsize)
         for a in az:
-            kern(q, (n,), None, cbuf, cib, cob, *plan.axes, dtype(np.sin(a)), dtype(np.cos(a)),
+            kern(q, (n,), None, cbuf, cib, cob, *axes, dtype(np.sin(a)), dtype(np.cos(a)),
                  weight, pbuf, acc)
             if bar is not None:
                 q.finish()
@@ -333,7 +369,7 @@ def tabulate_iso(model: Model, n_azimuth: int | None = None, precision: str = "f
     azimuth_angles(n_azimuth)  # validates the count
     shape = tuple(int(n) for n in shape)
     prog = program_for(model, precision == "float64", specialise=True)
-    n_cells = len(_grid(shape, model.iso_mirror_symmetric)[0])
+    n_cells = len(_computed(shape, model.iso_mirror_symmetric)[0])
     with progress(total=n_cells * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
                   unit_scale=True, enabled=show_progress) as bar:
         if grid_kernels(prog):
@@ -343,7 +379,7 @@ def tabulate_iso(model: Model, n_azimuth: int | None = None, precision: str = "f
     check_table_values(rgb, model)
     meta = {"model": model.name, "n_azimuth": n_azimuth, "azimuth_rule": rule, "precision": precision,
             "phi_d_folded": model.iso_mirror_symmetric, **energy_provenance(model)}
-    return IsoTable(rgb=rgb, valid=_grid(shape, model.iso_mirror_symmetric)[3].copy(), meta=meta)
+    return IsoTable(rgb=rgb, valid=_grid(shape, model.iso_mirror_symmetric)[0].copy(), meta=meta)
 
 
 def tabulate_iso_batch(models, n_azimuth: int | None = None, precision: str = "float32",
@@ -354,9 +390,10 @@ def tabulate_iso_batch(models, n_azimuth: int | None = None, precision: str = "f
 
 
 def cell_directions(i, j, k, az, shape=geo.MERL_SHAPE):
-    """(wi, wo) of shape (len(i), len(az), 3) at the bins' sample points and rotations az."""
-    th, td, pd = geo.merl_bin_centers(shape)
-    return geo.half_diff_to_dirs(th[i][:, None], az[None, :], td[j][:, None], pd[k][:, None])
+    """(wi, wo) of shape (len(i), len(az), 3) at the bins' sample points and rotations az
+    (the centre, or for a cell only partly above the horizon geometry.merl_sample_angles)."""
+    th, td, pd = geo.merl_sample_angles(i, j, k, shape)
+    return geo.half_diff_to_dirs(th[:, None], az[None, :], td[:, None], pd[:, None])
 
 
 def tabulate_iso_reference(model: Model, i, j, k, n_azimuth: int = DEFAULT_AZIMUTHS,

@@ -31,7 +31,7 @@ def test_tabulate_writes_a_merl_table(tmp_path, satin):
     r = run("tabulate", str(satin), "-o", str(out), "--azimuths", "8")
     assert r.exit_code == 0, r.output
     assert out.stat().st_size == 34_992_012
-    assert read_merl(out).valid.sum() == 1_096_216
+    assert read_merl(out).valid.sum() == 1_114_044  # cells any part of which is above the horizon
 
 
 def one_sentence_error(result, *fragments):
@@ -78,7 +78,7 @@ def test_info_describes_models_and_tables(tmp_path, satin):
     out = tmp_path / "t.binary"
     run("tabulate", str(satin), "-o", str(out), "--azimuths", "8")
     r = run("info", str(out))
-    assert r.exit_code == 0 and "(90, 90, 180)" in r.output and "1,096,216" in r.output
+    assert r.exit_code == 0 and "(90, 90, 180)" in r.output and "1,114,044" in r.output
     out.write_bytes(out.read_bytes()[:1000])
     one_sentence_error(run("info", str(out)), "truncated")
 
@@ -119,7 +119,8 @@ def test_bench_prints_json_lines_with_the_required_keys():
     line = json.loads(r.output.strip().splitlines()[-1])
     for key in ("name", "cells", "evals_per_s", "reference_evals_per_s", "speedup", "max_rel_err"):
         assert key in line
-    assert line["cells"] == 548_108 and line["max_rel_err"] < 1e-5 and line["speedup"] > 1
+    # 548,108 cells whose centre is above the horizon + 8,914 only partly above (phi_d folded)
+    assert line["cells"] == 557_022 and line["max_rel_err"] < 1e-5 and line["speedup"] > 1
 
 
 def test_models_lists_every_registered_model_on_one_line():

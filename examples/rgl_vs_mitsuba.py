@@ -134,14 +134,16 @@ def render_error(path, model, width: int = 64, spp: int = 64) -> dict:
     light = R.direction(*np.radians(R.DEFAULT_LIGHT_DEG["sphere"]))
     ours = R.render_layers(model, shape="sphere", width=width, view_dir=view, light_dir=light,
                            fov=0.0, spp=16, orientation=math.radians(90.0))
-    _, up = R._camera_basis(view)
+    from kescl.render.camera import FRAME_MARGIN, _camera_basis
+
+    _, up = _camera_basis(view)
     T = mi.ScalarTransform4f
     scene = mi.load_dict({
         "type": "scene",
         "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
         "sensor": {"type": "orthographic",
                    "to_world": T().look_at(origin=(10 * view).tolist(), target=[0, 0, 0], up=up.tolist())
-                   @ T().scale([R.FRAME_MARGIN, R.FRAME_MARGIN, 1.0]),
+                   @ T().scale([FRAME_MARGIN, FRAME_MARGIN, 1.0]),
                    "film": {"type": "hdrfilm", "width": width, "height": width,
                             "rfilter": {"type": "box"}, "pixel_format": "rgba"},
                    "sampler": {"type": "independent", "sample_count": spp}},

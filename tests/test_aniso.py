@@ -262,7 +262,7 @@ def test_a_merl_file_is_not_read_as_anisotropic(tmp_path):
     path = tmp_path / "t.binary"
     write_merl(path, tabulate_iso(example_model("kes"), 2, shape=(4, 4, 8), show_progress=False),
                nonstandard_size=True)
-    with pytest.raises(KesclError, match="not all positive|truncated|longer"):
+    with pytest.raises(KesclError, match="not all positive|truncated|longer|of another format"):
         read_aniso(path)
 
 

@@ -39,7 +39,7 @@ FIT_THETA_I_DEG = (5.0, 20.0, 35.0, 50.0, 65.0, 78.0)
 FIT_PHI_I = 8
 FIT_VIEWS = 96
 LOG_FLOOR = 1e-3       # log(floor + f cos_i cos_o): keeps the peak from dominating the fit
-METRIC_FLOOR = 1e-6    # fit_metrics' log10 ratio: floor x the model's mean keeps zeros finite
+METRIC_FLOOR = 1e-3    # fit_metrics: values below this x the model's mean read as black
 LOBE_MIN_GAIN = 0.05   # keep a coat or sheen lobe only if it cuts the fit error by this fraction
 LOBE_SKIP_ERROR = 0.01  # a diffuse + specular fit this close (RMS ln error) tries no more lobes
 FIT_MAX_NFEV = 30     # least-squares evaluations per lobe configuration and round
@@ -122,14 +122,15 @@ def _target(model: Model, wi, wo) -> np.ndarray:
 def fit_metrics(fitted: np.ndarray, reference: np.ndarray) -> dict:
     """The stand-in's error in readable terms, over every (direction, channel) of the fit set.
 
-    median_rel / p90_rel: median and 90th percentile of |fit - model| / model
-    (where the model is positive); rms_decades: RMS of log10(fit / model), each
-    floored at METRIC_FLOOR x the model's mean so that zeros stay finite.
+    median_rel / p90_rel: median and 90th percentile of |fit - model| / max(model, floor);
+    rms_decades: RMS of log10((floor + fit) / (floor + model)); floor = METRIC_FLOOR x the
+    model's mean, the level below which a value reads as black (a fabric fitted with no
+    diffuse term is exactly 0 over much of the hemisphere).
     """
-    ok = reference > 0
-    rel = np.abs(fitted[ok] - reference[ok]) / reference[ok]
-    floor = METRIC_FLOOR * float(reference.mean())
-    dec = np.log10((floor + np.maximum(fitted, 0.0)) / (floor + reference))
+    floor = METRIC_FLOOR * float(np.mean(reference))
+    fitted = np.maximum(fitted, 0.0)
+    rel = np.abs(fitted - reference) / np.maximum(reference, floor)
+    dec = np.log10((floor + fitted) / (floor + reference))
     return {"median_rel": float(np.median(rel)), "p90_rel": float(np.percentile(rel, 90)),
             "rms_decades": float(np.sqrt(np.mean(dec * dec)))}
 
@@ -262,7 +263,9 @@ def fit_surface(model: Model) -> StandIn:
 
     def solve(layout: _Layout, x0):
         def residual(x):
-            f = standard_surface_brdf(layout.inputs(x), fwi, fwo)
+            # weights above 1 can drive the layers below negative (MaterialX does not clamp):
+            # counted as black, which the fit then avoids
+            f = np.maximum(standard_surface_brdf(layout.inputs(x), fwi, fwo), 0.0)
             data = (np.log(floor + f) - log_target).ravel()
             prior = prior_scale * (layout.split(x)["log_eta"] - math.log(ETA_PRIOR))
             return np.concatenate([data, prior])

@@ -209,7 +209,9 @@ def test_fit_metrics_read_as_relative_errors():
     ref = np.array([[1.0, 2.0, 4.0], [1.0, 1.0, 1.0]])
     m = fit_metrics(ref * 1.1, ref)
     assert m["median_rel"] == pytest.approx(0.1) and m["p90_rel"] == pytest.approx(0.1)
-    assert m["rms_decades"] == pytest.approx(math.log10(1.1), rel=1e-4)
+    assert m["rms_decades"] == pytest.approx(math.log10(1.1), rel=2e-3)   # the 1e-3 floor shifts it a little
+    black = fit_metrics(np.array([[0.0, 1e-9, 2.0]]), np.array([[0.0, 0.0, 2.0]]))
+    assert black["median_rel"] == pytest.approx(0.0, abs=1e-6)           # below the floor reads as black
 
 
 def test_roughness_mappings_invert_the_materialx_conventions():

@@ -10,11 +10,15 @@ One UsdShade Material per fabric, with four shaders:
   context ``kescl``) carrying the model's parameters and the tables as asset
   inputs, for a renderer plugin that uses the measured-quality data.
 
-The analytic shaders' values are not copied from the model by hand: kescl's
-ggx-aniso model is fitted to the source model on a fixed set of direction
-pairs (:func:`fit_surface`), then mapped to each shader's parameters by the
-shaders' own roughness conventions (documented at :func:`standard_surface_roughness`
-and :func:`open_pbr_roughness`).
+The analytic shaders' values are not copied from the model by hand: the
+standard_surface network itself (diffuse, an anisotropic specular lobe per
+fibre family with the coat as the second, sheen where it pays) is fitted to the
+source model on a fixed set of direction pairs, evaluated as MaterialX defines
+it (:func:`fit_surface`, :mod:`kescl.materialx`); OpenPBR and UsdPreviewSurface
+take the same lobes through their own roughness conventions
+(:func:`open_pbr_roughness`, :func:`preview_roughness`). The fit's error is
+recorded in the layer (:func:`surface_fit_record`). Table writing is in one
+place, :func:`write_tables`.
 """
 
 from __future__ import annotations

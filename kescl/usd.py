@@ -47,6 +47,11 @@ METRIC_FLOOR = 1e-3    # fit_metrics: values below this x the model's mean read 
 LOBE_MIN_GAIN = 0.05   # keep a coat or sheen lobe only if it cuts the fit error by this fraction
 LOBE_SKIP_ERROR = 0.01  # a diffuse + specular fit this close (RMS ln error) tries no more lobes
 FIT_MAX_NFEV = 30     # least-squares evaluations per lobe configuration and round
+# Robust fit: soft-l1 on the ln residuals (scale FIT_ROBUST_SCALE), by iterative
+# reweighting over FIT_ROBUST_ROUNDS least-squares solves: it follows the bulk of
+# the directions instead of splitting the difference with the few that no analytic
+# lobe can follow (the KES cut-off at theta_h = 45 deg), which lowers the median error.
+FIT_ROBUST_ROUNDS, FIT_ROBUST_SCALE = 4, 0.1
 FIT_SUBSAMPLE = 3     # the fit uses every 3rd direction pair of fit_directions
 # Prior on the fibre's refractive index: textile polymers lie near 1.53-1.57
 # (polyester, nylon, silk, cotton); a 10 % change in eta costs as much as a
@@ -247,7 +252,7 @@ def fit_surface(model: Model) -> StandIn:
     Diffuse + an anisotropic specular lobe (one fibre family), then, each kept
     only if it cuts the RMS log error by LOBE_MIN_GAIN: an anisotropic coat lobe
     with its own roughness, anisotropy and rotation (the other fibre family) and
-    a sheen lobe. Least squares on log(floor + f cos_i cos_o) over
+    a sheen lobe. Robust least squares on log(floor + f) over
     :func:`fit_directions`, plus a prior on η (ETA_PRIOR, ETA_PRIOR_SIGMA in
     log η): Fresnel only rescales a fabric's specular term, so the data alone
     would push η to whatever bound lets the scale reach the peak. The coat
@@ -266,17 +271,22 @@ def fit_surface(model: Model) -> StandIn:
     prior_scale = math.sqrt(log_target.size) * ETA_PRIOR_WEIGHT / ETA_PRIOR_SIGMA
 
     def solve(layout: _Layout, x0):
-        def residual(x):
-            # weights above 1 can drive the layers below negative (MaterialX does not clamp):
-            # counted as black, which the fit then avoids
-            f = np.maximum(standard_surface_brdf(layout.inputs(x), fwi, fwo), 0.0)
-            data = (np.log(floor + f) - log_target).ravel()
-            prior = prior_scale * (layout.split(x)["log_eta"] - math.log(ETA_PRIOR))
-            return np.concatenate([data, prior])
+        """Robust (soft-l1) least squares by iterative reweighting, so the η prior stays quadratic."""
+        weight, x = np.ones(log_target.size), x0
+        for _ in range(FIT_ROBUST_ROUNDS):
+            def residual(x):
+                # weights above 1 can drive the layers below negative (MaterialX does not clamp):
+                # counted as black, which the fit then avoids
+                f = np.maximum(standard_surface_brdf(layout.inputs(x), fwi, fwo), 0.0)
+                data = (np.log(floor + f) - log_target).ravel()
+                prior = prior_scale * (layout.split(x)["log_eta"] - math.log(ETA_PRIOR))
+                return np.concatenate([data * weight, prior])
 
-        res = least_squares(residual, x0, bounds=(layout.lo, layout.hi), x_scale="jac",
-                            max_nfev=FIT_MAX_NFEV, tr_solver="lsmr", ftol=1e-6, xtol=1e-6, gtol=1e-6)
-        return res.x, float(np.sqrt(np.mean(res.fun[:-1] ** 2)))
+            res = least_squares(residual, x, bounds=(layout.lo, layout.hi), x_scale="jac",
+                                max_nfev=FIT_MAX_NFEV, tr_solver="lsmr", ftol=1e-6, xtol=1e-6, gtol=1e-6)
+            x, data = res.x, res.fun[:-1] / weight
+            weight = (1.0 + (data / FIT_ROBUST_SCALE) ** 2) ** -0.25     # sqrt of soft-l1's rho'
+        return x, float(np.sqrt(np.mean(data ** 2)))
 
     ggx, _ = fit_ggx(model, fwi, fwo)
     spec_alpha = np.log([ggx["alpha_x"], ggx["alpha_y"]])

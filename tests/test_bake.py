@@ -473,3 +473,9 @@ def test_bake_on_a_dask_scheduler_reports_the_broken_material_and_completes_the_
     assert "0 made, 6 up to date, 1 failed" in again.output
     baked = Usd.Stage.Open(str(tmp_path / "scene.baked.usda"))
     assert all(baked.GetPrimAtPath(f"/World/Looks/{n}/StandardSurface") for n in names)
+
+
+def test_unreachable_scheduler_is_one_sentence(tmp_path):
+    one_material_scene(tmp_path).Save()
+    result = run_bake(tmp_path / "scene.usda", "--scheduler", "tcp://127.0.0.1:9")
+    assert result.exit_code == 1 and "cannot reach the Dask scheduler tcp://127.0.0.1:9" in result.output

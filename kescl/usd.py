@@ -10,11 +10,15 @@ One UsdShade Material per fabric, with four shaders:
   context ``kescl``) carrying the model's parameters and the tables as asset
   inputs, for a renderer plugin that uses the measured-quality data.
 
-The analytic shaders' values are not copied from the model by hand: kescl's
-ggx-aniso model is fitted to the source model on a fixed set of direction
-pairs (:func:`fit_surface`), then mapped to each shader's parameters by the
-shaders' own roughness conventions (documented at :func:`standard_surface_roughness`
-and :func:`open_pbr_roughness`).
+The analytic shaders' values are not copied from the model by hand: the
+standard_surface network itself (diffuse, an anisotropic specular lobe per
+fibre family with the coat as the second, sheen where it pays) is fitted to the
+source model on a fixed set of direction pairs, evaluated as MaterialX defines
+it (:func:`fit_surface`, :mod:`kescl.materialx`); OpenPBR and UsdPreviewSurface
+take the same lobes through their own roughness conventions
+(:func:`open_pbr_roughness`, :func:`preview_roughness`). The fit's error is
+recorded in the layer (:func:`surface_fit_record`). Table writing is in one
+place, :func:`write_tables`.
 """
 
 from __future__ import annotations
@@ -45,10 +49,15 @@ FIT_THETA_I_DEG = (5.0, 20.0, 35.0, 50.0, 65.0, 78.0)
 FIT_PHI_I = 8
 FIT_VIEWS = 96
 LOG_FLOOR = 1e-3       # log(floor + f cos_i cos_o): keeps the peak from dominating the fit
-METRIC_FLOOR = 1e-6    # fit_metrics' log10 ratio: floor x the model's mean keeps zeros finite
+METRIC_FLOOR = 1e-3    # fit_metrics: values below this x the model's mean read as black
 LOBE_MIN_GAIN = 0.05   # keep a coat or sheen lobe only if it cuts the fit error by this fraction
 LOBE_SKIP_ERROR = 0.01  # a diffuse + specular fit this close (RMS ln error) tries no more lobes
 FIT_MAX_NFEV = 30     # least-squares evaluations per lobe configuration and round
+# Robust fit: soft-l1 on the ln residuals (scale FIT_ROBUST_SCALE), by iterative
+# reweighting over FIT_ROBUST_ROUNDS least-squares solves: it follows the bulk of
+# the directions instead of splitting the difference with the few that no analytic
+# lobe can follow (the KES cut-off at theta_h = 45 deg), which lowers the median error.
+FIT_ROBUST_ROUNDS, FIT_ROBUST_SCALE = 4, 0.1
 FIT_SUBSAMPLE = 3     # the fit uses every 3rd direction pair of fit_directions
 # Prior on the fibre's refractive index: textile polymers lie near 1.53-1.57
 # (polyester, nylon, silk, cotton); a 10 % change in eta costs as much as a
@@ -128,14 +137,15 @@ def _target(model: Model, wi, wo) -> np.ndarray:
 def fit_metrics(fitted: np.ndarray, reference: np.ndarray) -> dict:
     """The stand-in's error in readable terms, over every (direction, channel) of the fit set.
 
-    median_rel / p90_rel: median and 90th percentile of |fit - model| / model
-    (where the model is positive); rms_decades: RMS of log10(fit / model), each
-    floored at METRIC_FLOOR x the model's mean so that zeros stay finite.
+    median_rel / p90_rel: median and 90th percentile of |fit - model| / max(model, floor);
+    rms_decades: RMS of log10((floor + fit) / (floor + model)); floor = METRIC_FLOOR x the
+    model's mean, the level below which a value reads as black (a fabric fitted with no
+    diffuse term is exactly 0 over much of the hemisphere).
     """
-    ok = reference > 0
-    rel = np.abs(fitted[ok] - reference[ok]) / reference[ok]
-    floor = METRIC_FLOOR * float(reference.mean())
-    dec = np.log10((floor + np.maximum(fitted, 0.0)) / (floor + reference))
+    floor = METRIC_FLOOR * float(np.mean(reference))
+    fitted = np.maximum(fitted, 0.0)
+    rel = np.abs(fitted - reference) / np.maximum(reference, floor)
+    dec = np.log10((floor + fitted) / (floor + reference))
     return {"median_rel": float(np.median(rel)), "p90_rel": float(np.percentile(rel, 90)),
             "rms_decades": float(np.sqrt(np.mean(dec * dec)))}
 
@@ -248,7 +258,7 @@ def fit_surface(model: Model) -> StandIn:
     Diffuse + an anisotropic specular lobe (one fibre family), then, each kept
     only if it cuts the RMS log error by LOBE_MIN_GAIN: an anisotropic coat lobe
     with its own roughness, anisotropy and rotation (the other fibre family) and
-    a sheen lobe. Least squares on log(floor + f cos_i cos_o) over
+    a sheen lobe. Robust least squares on log(floor + f) over
     :func:`fit_directions`, plus a prior on η (ETA_PRIOR, ETA_PRIOR_SIGMA in
     log η): Fresnel only rescales a fabric's specular term, so the data alone
     would push η to whatever bound lets the scale reach the peak. The coat
@@ -267,15 +277,22 @@ def fit_surface(model: Model) -> StandIn:
     prior_scale = math.sqrt(log_target.size) * ETA_PRIOR_WEIGHT / ETA_PRIOR_SIGMA
 
     def solve(layout: _Layout, x0):
-        def residual(x):
-            f = standard_surface_brdf(layout.inputs(x), fwi, fwo)
-            data = (np.log(floor + f) - log_target).ravel()
-            prior = prior_scale * (layout.split(x)["log_eta"] - math.log(ETA_PRIOR))
-            return np.concatenate([data, prior])
+        """Robust (soft-l1) least squares by iterative reweighting, so the η prior stays quadratic."""
+        weight, x = np.ones(log_target.size), x0
+        for _ in range(FIT_ROBUST_ROUNDS):
+            def residual(x):
+                # weights above 1 can drive the layers below negative (MaterialX does not clamp):
+                # counted as black, which the fit then avoids
+                f = np.maximum(standard_surface_brdf(layout.inputs(x), fwi, fwo), 0.0)
+                data = (np.log(floor + f) - log_target).ravel()
+                prior = prior_scale * (layout.split(x)["log_eta"] - math.log(ETA_PRIOR))
+                return np.concatenate([data * weight, prior])
 
-        res = least_squares(residual, x0, bounds=(layout.lo, layout.hi), x_scale="jac",
-                            max_nfev=FIT_MAX_NFEV, tr_solver="lsmr", ftol=1e-6, xtol=1e-6, gtol=1e-6)
-        return res.x, float(np.sqrt(np.mean(res.fun[:-1] ** 2)))
+            res = least_squares(residual, x, bounds=(layout.lo, layout.hi), x_scale="jac",
+                                max_nfev=FIT_MAX_NFEV, tr_solver="lsmr", ftol=1e-6, xtol=1e-6, gtol=1e-6)
+            x, data = res.x, res.fun[:-1] / weight
+            weight = (1.0 + (data / FIT_ROBUST_SCALE) ** 2) ** -0.25     # sqrt of soft-l1's rho'
+        return x, float(np.sqrt(np.mean(data ** 2)))
 
     ggx, _ = fit_ggx(model, fwi, fwo)
     spec_alpha = np.log([ggx["alpha_x"], ggx["alpha_y"]])

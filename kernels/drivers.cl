@@ -23,9 +23,14 @@ __kernel void eval_dirs(__global const REAL* restrict wi,
     const size_t g = get_global_id(0);
     const REAL ix = wi[3 * g], iy = wi[3 * g + 1], iz = wi[3 * g + 2];
     const REAL ox = wo[3 * g], oy = wo[3 * g + 1], oz = wo[3 * g + 2];
+    /* h = normalize(wi + wo), scaled by its largest component first so a sum
+     * near 0 (both directions grazing at the mirror) does not underflow when squared */
     const REAL sx = ix + ox, sy = iy + oy, sz = iz + oz;
-    const REAL hn = R(1.0) / K_SQRT(k_max(sx * sx + sy * sy + sz * sz, K_TINY));
-    rgb_t f = kescl_brdf(ix, iy, iz, ox, oy, oz, sx * hn, sy * hn, sz * hn, p);
+    const REAL big = k_max(k_max(k_max(sx, -sx), k_max(sy, -sy)), k_max(sz, -sz));
+    const REAL inv_big = R(1.0) / k_max(big, K_TINY);
+    const REAL ux = sx * inv_big, uy = sy * inv_big, uz = sz * inv_big;
+    const REAL hn = R(1.0) / K_SQRT(k_max(ux * ux + uy * uy + uz * uz, K_TINY));
+    rgb_t f = kescl_brdf(ix, iy, iz, ox, oy, oz, ux * hn, uy * hn, uz * hn, p);
     out[3 * g] = f.r;
     out[3 * g + 1] = f.g;
     out[3 * g + 2] = f.b;

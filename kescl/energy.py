@@ -74,24 +74,35 @@ def _direction(theta_deg: float, phi_deg: float) -> np.ndarray:
     return np.array([math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)])
 
 
+def _split_lambert(model):
+    """(model without its Lambertian term, that term's albedo rho_d): the Lambertian part is
+    integrated exactly, the rest by quadrature. Only for the KES models, whose diffuse term is
+    a plain rho_d / pi (others couple theirs to Fresnel); otherwise (model, 0)."""
+    if getattr(model, "name", "") in ("kes", "kes-microfacet"):
+        return model.with_params(diffuse=0.0), np.asarray(model.params["diffuse"])
+    return model, np.zeros(3)
+
+
 def directional_albedo(model, wi: np.ndarray, rule=None) -> np.ndarray:
     """RGB directional albedo at the unit incidence wi (reference, by the h-space rule)."""
     h, w = rule if rule is not None else _h_rule(model)
+    rest, lambert = _split_lambert(model)
     wo, jw = _samples(model, np.asarray(wi, dtype=np.float64), h, w)
-    f = model.reference(np.broadcast_to(wi, wo.shape), wo)
-    return (f * jw[:, None]).sum(axis=0)
+    f = rest.reference(np.broadcast_to(wi, wo.shape), wo)
+    return lambert + (f * jw[:, None]).sum(axis=0)
 
 
 def energy(model) -> Energy:
     """Max directional albedo over a set of incidences down to 89.9 degrees, and the peak value."""
     rule = _h_rule(model)
+    rest, lambert = _split_lambert(model)
     best, where, normal, peak = -1.0, (0.0, 0.0), 0.0, 0.0
     for t, p in _incidences(model):
         wi = _direction(t, p)
         wo, jw = _samples(model, wi, *rule)
-        f = model.reference(np.broadcast_to(wi, wo.shape), wo)
-        a = float((f * jw[:, None]).sum(axis=0).max())
-        peak = max(peak, float(f.max(initial=0.0)))
+        f = rest.reference(np.broadcast_to(wi, wo.shape), wo)
+        a = float((lambert + (f * jw[:, None]).sum(axis=0)).max())
+        peak = max(peak, float((f + lambert / math.pi).max(initial=0.0)))
         if t == 0.0:
             normal = max(normal, a)
         if a > best:

@@ -218,23 +218,63 @@ class KesCurves:
         w = keep * orientation_weights(c, s) + 0.25 * (1.0 - keep)
         inv = np.sum(w * e, axis=0)                                   # eq. (1)
         inv = np.maximum(inv, e.min(axis=0) * self.inv_cap)           # pole rule
-        rho = 1.0 / inv
+        return self._leaf(theta_h, hx, hy) / inv                      # eq. (3)
+
+    def condition(self, theta_h: np.ndarray, hx: np.ndarray, hy: np.ndarray) -> np.ndarray:
+        """kappa = sum_k e_k / (1/rho): how much rounding in the weights (of psi) is amplified.
+
+        1 for equal curves; large only between orientations whose curves differ by
+        decades (near a pole, or beside a measured orientation whose curve is far
+        above the others). The kernels' documented bounds scale with it.
+        """
+        e = self.reciprocals(theta_h)
+        return np.sum(e, axis=0) / (1.0 / self.rho_at(theta_h, hx, hy) * self._leaf(theta_h, hx, hy))
+
+    def log_slope(self, theta_h: np.ndarray) -> np.ndarray:
+        """max_k |d ln(1/rho_k) / d theta_h| (1/rad): how much an error in theta_h is amplified."""
+        i, t = self._locate(theta_h)
+        b, s = self.coef, 1.0 - t
+        d = 3.0 * ((b[:, 1, i] - b[:, 0, i]) * s * s + 2.0 * (b[:, 2, i] - b[:, 1, i]) * s * t
+                   + (b[:, 3, i] - b[:, 2, i]) * t * t) / self.step
+        return np.abs(d).max(axis=0)
+
+    def _leaf(self, theta_h, hx, hy):
         if self.a == 0.0:
-            return rho
-        sin4 = 4.0 * c * s * (c - s) * (c + s)                       # sin 4 psi
-        leaf = keep * bernstein(self.leaf_coef, i, t) * np.abs(sin4) ** self.c
-        return rho * (1.0 + self.a * leaf)                            # eq. (3)
+            return 1.0
+        i, t = self._locate(theta_h)
+        r = np.hypot(hx, hy)
+        safe = np.where(r > 0, r, 1.0)
+        c, s = np.where(r > 0, hx / safe, 0.0), np.where(r > 0, hy / safe, 0.0)
+        keep = 1.0 - (1.0 - np.minimum(r * r / self.r2_blend, 1.0)) ** 2
+        sin4 = 4.0 * c * s * (c - s) * (c + s)
+        return 1.0 + self.a * keep * bernstein(self.leaf_coef, i, t) * np.abs(sin4) ** self.c
 
     def theta_breaks(self) -> np.ndarray:
         """Segment ends in theta_h that a quadrature of rho must respect, up to 90 degrees.
 
         The nodes (the cubic changes there), the blend edge, and subdivisions
-        of any interval where ln(1/rho_k) moves by more than one unit (a
-        peaked node makes a cusp far narrower than the node spacing).
+        of any interval where ln(1/rho_k) moves by more than two units (a
+        peaked node makes a cusp far narrower than the node spacing), so each
+        Gauss-Legendre segment sees exp of a cubic varying by at most e^2.
+        Where consecutive intervals are all exactly linear in ln(1/rho) (the
+        tail), the node breaks are dropped until the curves have moved by two
+        units; runs of intervals where every curve is below 1e-18 of the
+        largest value anywhere are merged too (they cannot matter).
         """
-        var = np.abs(np.diff(self.coef, axis=1)).sum(axis=1).max(axis=0)  # control-polygon variation
-        parts = np.clip(np.ceil(var), 1, 256).astype(int)
-        pieces = [i * self.step + self.step * np.arange(k) / k for i, k in enumerate(parts)]
+        d = np.diff(self.coef, axis=1)                                   # (4, 3, n - 1)
+        var = np.abs(d).sum(axis=1).max(axis=0)                          # control-polygon variation
+        parts = np.clip(np.ceil(var / 2.0), 1, 256).astype(int)
+        linear = np.all(np.abs(d - d[:, :1]) <= 1e-9 * (1.0 + np.abs(d[:, :1])), axis=(0, 1))
+        low = self.coef.min(axis=(0, 1))                 # ln(1/rho) of each interval's largest value
+        negligible = low > low.min() + math.log(1e18)
+        pieces, moved = [], np.inf
+        for i, k in enumerate(parts):
+            smooth_join = i > 0 and ((linear[i] and linear[i - 1]) or (negligible[i] and negligible[i - 1]))
+            if smooth_join and moved + var[i] <= 2.0:
+                moved += var[i]
+                continue
+            pieces.append(i * self.step + self.step * np.arange(k) / k)
+            moved = var[i] if k == 1 else np.inf
         breaks = np.concatenate(pieces + [[self.theta_blend, 0.5 * np.pi]])
         return np.unique(breaks[breaks <= 0.5 * np.pi])
 
@@ -344,6 +384,13 @@ class _KesBase(Model):
         r = np.hypot(h[:, 0], h[:, 1])
         theta_h = np.arctan2(r, h[:, 2])  # arccos loses digits near 0
         return self.curves.rho_at(theta_h, h[:, 0], h[:, 1])
+
+    def condition(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(kappa, log-slope) of KesCurves at the pairs' half vectors: the kernels' error
+        bounds scale with them (formats/model.md, "Numerical guarantees")."""
+        h = half_vector(wi, wo)
+        th = np.arctan2(np.hypot(h[:, 0], h[:, 1]), h[:, 2])
+        return self.curves.condition(th, h[:, 0], h[:, 1]), self.curves.log_slope(th)
 
 
 class KesModel(_KesBase):

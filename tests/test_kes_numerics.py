@@ -1,0 +1,394 @@
+"""Numerics of both KES forms over the whole parameter schema, its edges included
+(formats/model.md, "Numerical guarantees"): finite, non-negative, zero below the
+horizon, reciprocal, float64 kernel = reference, float32 kernel within its bound,
+kes-microfacet's albedo <= 1, the normalisation against an adaptive reference,
+continuity at the mirror direction, at the normal and across nodes.
+
+The property tests run a few dozen models per form by default and >= 1,000 per
+form in the ``slow`` variant (pytest -m slow).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from kescl import geometry as geo
+from kescl.cl.evaluate import evaluate
+from kescl.energy import directional_albedo, energy
+from kescl.models import model_from_dict
+from kescl.models.kes import CURVE_NAMES, KesCurves
+from kescl.presets import example_model
+
+FLOAT64_REL = 1e-12
+FLOAT32_NODE_REL = 1e-5    # float32 table path at the measured nodes and orientations
+RECIPROCITY_REL = 1e-12
+EPS64 = float(np.finfo(np.float64).eps)
+TINY_Z = (1e-9, 1e-15, 1e-154, 1e-300, 2.2250738585072014e-308)  # down to the smallest normal double
+
+
+# --- models ----------------------------------------------------------------------------------
+
+def log_uniform(lo, hi):
+    return st.one_of(st.sampled_from([lo, hi, 1.0]),
+                     st.floats(math.log10(lo), math.log10(hi)).map(lambda x: min(max(10.0 ** x, lo), hi)))
+
+
+@st.composite
+def kes_params(draw, name):
+    step = draw(st.one_of(st.sampled_from([0.1, 3.0, 15.0]), st.floats(0.1, 15.0)))
+    n = draw(st.integers(2, max(2, min(40, int(90.0 / step) + 1))))
+    curve = st.lists(log_uniform(1e-8, 1e4), min_size=n, max_size=n)
+    p = {"theta_h_step_deg": step, **{c: draw(curve) for c in CURVE_NAMES}}
+    p["correction_a"] = draw(st.one_of(st.sampled_from([0.0, -0.9, 20.0]), st.floats(-0.9, 20.0)))
+    p["correction_b"] = draw(st.one_of(st.sampled_from([0.5, 4.0]), st.floats(0.5, 4.0)))
+    p["correction_c"] = draw(st.one_of(st.sampled_from([1.0, 64.0]), st.floats(1.0, 64.0)))
+    p["pole_cap"] = draw(st.one_of(st.sampled_from([1.0, 100.0]), st.floats(1.0, 100.0)))
+    p["tail_efold_deg"] = draw(st.one_of(st.sampled_from([0.5, 45.0]), st.floats(0.5, 45.0)))
+    rgb = st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3)
+    if name == "kes":
+        p["diffuse"] = draw(rgb)
+        p["specular"] = draw(st.lists(st.floats(0.0, 100.0), min_size=3, max_size=3))
+        p["cos_floor"] = draw(st.one_of(st.sampled_from([1e-4, 1.0]), st.floats(1e-4, 1.0)))
+    else:
+        d = np.array(draw(rgb))
+        p["diffuse"] = d.tolist()
+        p["specular"] = ((1.0 - d) * draw(st.floats(0.0, 1.0))).tolist()
+        p["eta"] = draw(st.one_of(st.sampled_from([1.01, 3.0]), st.floats(1.01, 3.0)))
+    return p
+
+
+# --- directions ------------------------------------------------------------------------------
+
+def unit(x, y, z):
+    v = np.stack(np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)), -1)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def near_horizon(z, phi):
+    """Unit vectors with z exactly as given (down to the smallest normal double)."""
+    z = np.asarray(z, dtype=np.float64)
+    r = np.sqrt(1.0 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
+
+
+def edge_pairs(rng):
+    """Mirror, near mirror, theta_d -> 90 deg, grazing down to tiny z, below horizon, random."""
+    wi, wo = [], []
+    for th in (0.0, 1e-8, 1e-5, np.radians(1e-3), 0.02, 0.5, 1.2, 1.55):
+        for td in (0.0, 0.3, 0.785, 1.3, 1.57, np.pi / 2 - 1e-9):
+            for ph in (0.0, 0.3, np.pi / 4, np.pi / 2, 2.0, 3 * np.pi / 4):
+                a, b = geo.half_diff_to_dirs(th, ph, td, 0.7)
+                wi.append(a), wo.append(b)
+    for z in TINY_Z:
+        for phi in (0.0, 0.4, np.pi / 2, 2.5):
+            g = near_horizon(z, phi)
+            for other in (near_horizon(z, phi + np.pi), near_horizon(z, phi + 2.0), unit(0.3, -0.2, 0.9),
+                          near_horizon(1e-3, phi + np.pi)):
+                wi.append(g), wo.append(other)
+    wi.append(unit(0.5, 0.1, -1e-3)), wo.append(unit(0.1, 0.2, 0.9))  # below the horizon
+    wi, wo = np.array(wi), np.array(wo)
+    v = rng.normal(size=(600, 3))
+    v[:, 2] = np.abs(v[:, 2])
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return np.concatenate([wi, v[:300]]), np.concatenate([wo, v[300:]])
+
+
+def rel(a, b, floor=1e-300):
+    return np.abs(a - b) / np.maximum(np.maximum(np.abs(a), np.abs(b)), floor)
+
+
+# --- the properties --------------------------------------------------------------------------
+
+def check_model(name, params, rng, albedo=True):
+    model = model_from_dict({"model": name, "params": params})
+    wi, wo = edge_pairs(rng)
+    with np.errstate(over="raise", divide="raise", invalid="raise"):  # (gradual underflow is fine)
+        ref = model.reference(wi, wo)
+        back = model.reference(wo, wi)
+    k64, k32 = evaluate(model, wi, wo, "float64"), evaluate(model, wi, wo, "float32")
+    for f in (ref, back, k64, k32):
+        assert np.all(np.isfinite(f)) and np.all(f >= 0)
+    below = (wi[:, 2] <= 0) | (wo[:, 2] <= 0)
+    assert np.all(ref[below] == 0) and np.all(k64[below] == 0) and np.all(k32[below] == 0)
+    assert rel(ref, back).max() <= RECIPROCITY_REL
+    assert rel(k64, evaluate(model, wo, wi, "float64")).max() <= RECIPROCITY_REL
+    # 1e-12, plus the rounding of psi's weights amplified by kappa and theta_h's (~1e-15 rad:
+    # k_polar_angle) by the curves' log-slope
+    kappa, slope = model.condition(wi, wo)
+    bound = FLOAT64_REL + 16 * EPS64 * kappa[:, None] + 2e-15 * slope[:, None]
+    err = rel(k64, ref) / bound
+    worst = int(np.argmax(err.max(axis=1)))
+    assert err.max() <= 1.0, (wi[worst].tolist(), wo[worst].tolist(), ref[worst], k64[worst])
+    check_nodes(model)
+    if albedo and name == "kes-microfacet":
+        for t in (0.0, 89.5):
+            wi0 = np.array([math.sin(math.radians(t)), 0.0, math.cos(math.radians(t))])
+            a = directional_albedo(model, wi0)
+            assert np.all(a <= 1.0 + 1e-6), (t, a)
+
+
+ORIENT = {0: (1.0, 0.0), 45: (math.sqrt(0.5),) * 2, 90: (0.0, 1.0), 135: (-math.sqrt(0.5), math.sqrt(0.5))}
+ANGLE_ERR32 = 4e-7  # float32 kernel's theta_h error (k_polar_angle, rad), times the curve's log-slope
+
+
+def node_pairs(model):
+    """Specular-plane pairs (theta_d = 45 deg) at the measured nodes outside the mirror blend and
+    the four measured orientations, rounded to float32 so both sides see the same input; in-plane
+    components exact (hx = hy at 45 degrees, 0 at 0 and 90), so psi is exact in float32 too."""
+    cv = model.curves
+    nodes = np.arange(1, cv.n_measured)
+    # outside the blend, and short of theta_h = 45 deg, where the specular plane's wo reaches
+    # the normal and the paper form's cos(2 theta_h) vanishes (float32 keeps only its absolute error)
+    nodes = nodes[(nodes * cv.step > cv.theta_blend) & (nodes * cv.step < np.radians(40.0))]
+    th = nodes * cv.step
+    wi, wo, which = [], [], []
+    for k, (c, s) in enumerate(ORIENT.values()):
+        ti, to = th + np.pi / 4, th - np.pi / 4   # polar angles of wi, wo in the plane (signed)
+        for a, out in ((ti, wi), (to, wo)):
+            x = np.float32(np.sin(a)).astype(np.float64)
+            out.append(np.stack([x * np.float32(c), x * np.float32(s), np.float32(np.cos(a)) + 0 * x], -1))
+        which += [(k, i) for i in nodes]
+    wi, wo = np.concatenate(wi).astype(np.float32), np.concatenate(wo).astype(np.float32)
+    return wi.astype(np.float64), wo.astype(np.float64), which
+
+
+def check_nodes(model):
+    """float32 kernel at the measured nodes and orientations, curves spanning 1e-8 ... 1e4:
+    within FLOAT32_NODE_REL plus the theta_h rounding times the curve's log-slope there."""
+    wi, wo, which = node_pairs(model)
+    if len(wi) == 0:
+        return
+    up = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    ref = model.reference(wi, wo)
+    got = evaluate(model, wi, wo, "float32")
+    cv = model.curves
+    slope = np.array([abs(3.0 * (cv.coef[k, 1, i] - cv.coef[k, 0, i]) / cv.step) if i < cv.n - 1 else 0.0
+                      for k, i in which])  # d ln(rho_k) / d theta_h at the node
+    bound = FLOAT32_NODE_REL + ANGLE_ERR32 * slope[:, None]
+    big = up[:, None] & (ref > 1e-30)
+    assert np.all((rel(got, ref) <= bound)[big]), float((rel(got, ref) / bound)[big].max())
+
+
+SUITE = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+@pytest.mark.parametrize("name", ["kes", "kes-microfacet"])
+@settings(max_examples=12, **SUITE)
+@given(data=st.data())
+def test_numerics_over_the_schema(name, data):
+    check_model(name, data.draw(kes_params(name)), np.random.default_rng(7))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["kes", "kes-microfacet"])
+@settings(max_examples=1000, **SUITE)
+@given(data=st.data())
+def test_numerics_over_the_schema_slow(name, data):
+    check_model(name, data.draw(kes_params(name)), np.random.default_rng(7))
+
+
+# --- continuity --------------------------------------------------------------------------------
+
+MOVE_DEG = 1e-4
+CONTINUITY_REL = 1e-2
+
+
+def rotate(v, axis, angle):
+    """Rodrigues rotation of unit vectors v (N, 3) about unit axes (N, 3)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return v * c + np.cross(axis, v) * s + axis * np.sum(axis * v, axis=1, keepdims=True) * (1 - c)
+
+
+def continuity_pairs(model, rng):
+    """Pairs within 1e-3 deg of the mirror direction (all around it), of the normal (either
+    direction), across the theta_h nodes on the four measured planes, and random ones."""
+    wi, wo = [], []
+    for ti, pi_ in ((30.0, 10.0), (60.0, 100.0), (5.0, 45.0)):
+        a = geo.sph_to_vec(np.radians(ti), np.radians(pi_))
+        m = a * [-1.0, -1.0, 1.0]
+        for off in (0.0, 1e-5, 1e-4, 5e-4, 1e-3):
+            for k in range(12):
+                axis = np.cross(m, [np.cos(k * 0.52), np.sin(k * 0.52), 0.1])
+                axis /= np.linalg.norm(axis)
+                wi.append(a), wo.append(rotate(m[None], axis[None], np.radians(off))[0])
+    for off in (0.0, 1e-4, 1e-3):                        # the normal (theta = 0 of either direction)
+        n = geo.sph_to_vec(np.radians(off), 0.3)
+        for t in (0.0, 20.0, 50.0):
+            for p in (0.0, 1.0, 2.5):
+                o = geo.sph_to_vec(np.radians(t), p)
+                wi += [n, o]
+                wo += [o, n]
+    cv = model.curves
+    nodes = np.arange(1, min(cv.n_measured + 2, cv.n)) * cv.step
+    nodes = nodes[nodes < np.radians(40.0)]
+    for psi in (0.0, 45.0, 90.0, 135.0, 22.5):
+        for d in (-1e-3, 0.0, 1e-3):
+            a, b = geo.half_diff_to_dirs(nodes + np.radians(d), np.radians(psi), np.full_like(nodes, np.pi / 4),
+                                         np.zeros_like(nodes))
+            wi += list(a)
+            wo += list(b)
+    v = rng.normal(size=(400, 3))
+    v[:, 2] = np.abs(v[:, 2]) + 0.05
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    wi += list(v[:200])
+    wo += list(v[200:])
+    return np.array(wi), np.array(wo)
+
+
+def moved(wo, rng):
+    """wo turned by MOVE_DEG about a random axis perpendicular to it."""
+    axis = np.cross(wo, rng.normal(size=wo.shape))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    return rotate(wo, axis, np.radians(MOVE_DEG))
+
+
+def continuity_models():
+    satin = example_model("kes").with_params(diffuse=0.0)
+    return {
+        "kes satin": satin,
+        "kes-microfacet satin": example_model("kes-microfacet").with_params(diffuse=0.0, specular=1.0),
+        "kes twill": model_from_dict({"model": "kes", "params": {
+            **{k: v for k, v in example_model("kes").to_dict()["params"].items() if k not in CURVE_NAMES},
+            **{n: example_model("kes").params[n] * s for n, s in zip(CURVE_NAMES, (1.0, 1.6, 1.0, 0.5))},
+            "diffuse": 0.0}}),
+        "kes satin four-leaf": satin.with_params(correction_a=4.0, correction_b=0.9, correction_c=50.0),
+        "kes with a pole": model_from_dict({"model": "kes", "params": {
+            "theta_h_step_deg": 5.0, "rho_0": [0.01, 1.0, 0.5], "rho_45": [1.0, 1.0, 0.5],
+            "rho_90": [1.0, 1.0, 0.5], "rho_135": [1.0, 1.0, 0.5]}}),
+    }
+
+
+@pytest.mark.parametrize("precision", ["reference", "float64", "float32"])
+@pytest.mark.parametrize("label", list(continuity_models()))
+def test_a_small_move_makes_a_small_change(label, precision):
+    """Continuity everywhere, the mirror direction and the normal included (no pinch point):
+    turning wo by 1e-4 degrees changes f by at most 1e-2 relative."""
+    model = continuity_models()[label]
+    rng = np.random.default_rng(11)
+    wi, wo = continuity_pairs(model, rng)
+    wo2 = moved(wo, rng)
+    if precision == "reference":
+        f, g = model.reference(wi, wo), model.reference(wi, wo2)
+    else:
+        f, g = evaluate(model, wi, wo, precision), evaluate(model, wi, wo2, precision)
+    big = f[:, 2] > 1e-6 * f[:, 2].max()
+    change = rel(f[big, 2], g[big, 2])
+    assert change.max() <= CONTINUITY_REL, (label, float(change.max()))
+
+
+def test_mirror_value_is_the_orientation_average_and_the_blend_is_narrow():
+    """At theta_h = 0 the value is 1 / mean(1/rho_k); from theta_b = min(1 deg, step / 2) on, (1) is
+    untouched (the measured values are reproduced exactly on the specular plane at the nodes)."""
+    model = example_model("kes").with_params(diffuse=0.0)
+    cv = model.curves
+    assert cv.theta_blend == pytest.approx(np.radians(1.0))
+    e0 = 1.0 / np.array([model.params[n][0] for n in CURVE_NAMES])
+    assert cv.rho_at(np.array([0.0]), np.array([0.0]), np.array([0.0]))[0] == pytest.approx(1 / e0.mean(), 1e-14)
+    th = np.array([cv.theta_blend * (1 + 1e-9), 0.3])
+    for k, psi in enumerate(np.radians([0.0, 45.0, 90.0, 135.0])):
+        want = 1.0 / cv.reciprocals(th)[k]
+        np.testing.assert_allclose(cv.rho_at(th, np.sin(th) * np.cos(psi), np.sin(th) * np.sin(psi)), want,
+                                   rtol=1e-12)
+
+
+def test_curves_are_smooth_and_shape_preserving():
+    """C1 in theta_h (the derivative matches across nodes), monotone between nodes (no overshoot),
+    and the tail joins the last node C1."""
+    cv = example_model("kes").curves
+    th_nodes = np.arange(1, cv.n - 1) * cv.step
+    h = 1e-7
+    e = lambda t: np.log(cv.reciprocals(t))
+    left = (e(th_nodes) - e(th_nodes - h)) / h
+    right = (e(th_nodes + h) - e(th_nodes)) / h
+    np.testing.assert_allclose(left, right, rtol=1e-3, atol=1e-3)     # C1 at every node, the last included
+    fine = np.linspace(0, (cv.n - 1) * cv.step, 20001)
+    vals = cv.reciprocals(fine)
+    i = np.minimum((fine / cv.step).astype(int), cv.n - 2)
+    lo = np.minimum(cv.log_inv[:, i], cv.log_inv[:, i + 1])
+    hi = np.maximum(cv.log_inv[:, i], cv.log_inv[:, i + 1])
+    assert np.all(np.log(vals) >= lo - 1e-12) and np.all(np.log(vals) <= hi + 1e-12)
+
+
+# --- the four-leaf correction ------------------------------------------------------------------
+
+def test_four_leaf_vanishes_for_an_isotropic_fabric_and_does_not_amplify_rounding():
+    iso = {"theta_h_step_deg": 3.0, **{n: [2.0, 1.5, 0.8, 0.3, 0.1] for n in CURVE_NAMES}}
+    plain = model_from_dict({"model": "kes", "params": iso})
+    leafy = model_from_dict({"model": "kes", "params": {**iso, "correction_a": 20.0, "correction_b": 0.5,
+                                                       "correction_c": 1.0}})
+    rng = np.random.default_rng(5)
+    wi, wo = edge_pairs(rng)
+    np.testing.assert_array_equal(leafy.reference(wi, wo), plain.reference(wi, wo))  # u = 0: no 0^0 = 1
+    # next to a measured orientation the term grows no faster than |sin 4 psi| (c >= 1)
+    satin = example_model("kes").with_params(diffuse=0.0, correction_a=20.0, correction_b=0.5,
+                                             correction_c=1.0)
+    cv, base = satin.curves, example_model("kes").curves
+    th = np.full(3, 0.3)
+    psi = np.array([1e-16, 1e-12, 1e-8])
+    factor = cv.rho_at(th, np.sin(th) * np.cos(psi), np.sin(th) * np.sin(psi)) / \
+        base.rho_at(th, np.sin(th) * np.cos(psi), np.sin(th) * np.sin(psi))
+    assert np.all(factor - 1.0 <= 20.0 * 4.0 * psi * (1 + 1e-9))
+
+
+# --- the normalisation against an adaptive reference ------------------------------------------
+
+def scipy_normalisation(curves):
+    """Z by nested scipy.integrate.quad (adaptive), split at the same theta breaks and octants."""
+    from scipy import integrate
+
+    def over_psi(th):
+        st = math.sin(th)
+        f = lambda ps: float(curves.rho_at(np.array([th]), np.array([st * math.cos(ps)]),
+                                           np.array([st * math.sin(ps)]))[0])
+        return sum(integrate.quad(f, k * math.pi / 4, (k + 1) * math.pi / 4, limit=200, epsabs=0,
+                                  epsrel=1e-11)[0] for k in range(4)) * 2.0 * math.cos(th) * st
+
+    br = curves.theta_breaks()
+    return sum(integrate.quad(over_psi, a, b, limit=100, epsabs=0, epsrel=1e-11)[0]
+               for a, b in zip(br[:-1], br[1:]))
+
+
+Z_REL = 1e-6  # the stated bound of kescl.models.kes.hemisphere_rule (measured: formats/model.md)
+
+
+def peaked_params():
+    """A peaked node: 1e-8, 1e4, 1e-8 on every curve, with a bias asymmetry and the four-leaf term."""
+    return {"theta_h_step_deg": 3.0, "rho_0": [1e-8, 1e4, 1e-8], "rho_45": [1e-8, 3e3, 1e-8],
+            "rho_90": [1e-8, 1e4, 1e-8], "rho_135": [1e-8, 5e3, 1e-8],
+            "correction_a": 4.0, "correction_b": 0.9, "correction_c": 50.0}
+
+
+def test_normalisation_matches_adaptive_quadrature():
+    model = model_from_dict({"model": "kes-microfacet", "params": peaked_params()})
+    assert model.z == pytest.approx(scipy_normalisation(model.curves), rel=Z_REL)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["satin", "twill-leaf", "anisotropic-spike"])
+def test_normalisation_matches_adaptive_quadrature_slow(which):
+    base = example_model("kes-microfacet").to_dict()["params"]
+    params = {"satin": base,
+              "twill-leaf": {**base, "rho_45": (np.array(base["rho_45"]) * 1.6).tolist(),
+                             "correction_a": 4.0, "correction_b": 0.9, "correction_c": 50.0},
+              "anisotropic-spike": {"theta_h_step_deg": 3.0, "rho_0": [1e4, 1e-8, 1e-8],
+                                    "rho_45": [1.0, 1.0, 1e-3], "rho_90": [1e-8, 1e-4, 1e-8],
+                                    "rho_135": [3.0, 1e2, 1e-8]}}[which]
+    model = model_from_dict({"model": "kes-microfacet", "params": params})
+    assert model.z == pytest.approx(scipy_normalisation(model.curves), rel=Z_REL)
+
+
+def test_microfacet_albedo_of_a_peaked_node_is_at_most_one():
+    """The case that once gave albedo 1.22 at normal incidence and 3.7 at 89.5 degrees."""
+    p = {"theta_h_step_deg": 3.0, **{n: [1e-8, 1e4, 1e-8] for n in CURVE_NAMES}, "eta": 3.0,
+         "diffuse": 0.0, "specular": 1.0}
+    model = model_from_dict({"model": "kes-microfacet", "params": p})
+    for t in (0.0, 30.0, 60.0, 80.0, 89.5):
+        a = directional_albedo(model, geo.sph_to_vec(np.radians(t), 0.0))
+        assert np.all(a <= 1.0 + 1e-6) and np.all(a > 0.2), (t, a)  # F(0) = 0.25 at eta = 3
+    e = energy(model)
+    assert e.max_albedo <= 1.0 + 1e-6 and np.isfinite(e.peak)

@@ -144,7 +144,7 @@ def node_pairs(model):
     nodes = np.arange(1, cv.n_measured)
     # outside the blend, and short of theta_h = 45 deg, where the specular plane's wo reaches
     # the normal and the paper form's cos(2 theta_h) vanishes (float32 keeps only its absolute error)
-    nodes = nodes[(nodes * cv.step > cv.theta_blend) & (nodes * cv.step < np.radians(40.0))]
+    nodes = nodes[(nodes * cv.step >= cv.theta_blend) & (nodes * cv.step < np.radians(40.0))]
     th = nodes * cv.step
     wi, wo, which = [], [], []
     for k, (c, s) in enumerate(ORIENT.values()):
@@ -282,14 +282,14 @@ def test_a_small_move_makes_a_small_change(label, precision):
 
 
 def test_mirror_value_is_the_orientation_average_and_the_blend_is_narrow():
-    """At theta_h = 0 the value is 1 / mean(1/rho_k); from theta_b = min(1 deg, step / 2) on, (1) is
-    untouched (the measured values are reproduced exactly on the specular plane at the nodes)."""
+    """At theta_h = 0 the value is 1 / mean(1/rho_k); from theta_b = step (the first node) on, (1)
+    is untouched (the measured values are reproduced exactly on the specular plane at the nodes)."""
     model = example_model("kes").with_params(diffuse=0.0)
     cv = model.curves
-    assert cv.theta_blend == pytest.approx(np.radians(1.0))
+    assert cv.theta_blend == pytest.approx(np.radians(3.0))
     e0 = 1.0 / np.array([model.params[n][0] for n in CURVE_NAMES])
     assert cv.rho_at(np.array([0.0]), np.array([0.0]), np.array([0.0]))[0] == pytest.approx(1 / e0.mean(), 1e-14)
-    th = np.array([cv.theta_blend * (1 + 1e-9), 0.3])
+    th = np.array([cv.theta_blend, cv.theta_blend * (1 + 1e-9), 0.3])
     for k, psi in enumerate(np.radians([0.0, 45.0, 90.0, 135.0])):
         want = 1.0 / cv.reciprocals(th)[k]
         np.testing.assert_allclose(cv.rho_at(th, np.sin(th) * np.cos(psi), np.sin(th) * np.sin(psi)), want,

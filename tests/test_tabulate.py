@@ -57,7 +57,7 @@ positive = st.floats(1e-4, 1e3)
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(positive, positive, positive, positive), min_size=3, max_size=10),
-       st.floats(-0.9, 20), st.floats(0, 4), st.floats(0.5, 64), st.floats(1, 100))
+       st.floats(-0.9, 20), st.floats(0.5, 4), st.floats(1, 64), st.floats(1, 100))  # the schema's b, c
 def test_adversarial_kes_tables_stay_finite(nodes, a, b, c, cap):
     r0, r45, r90, r135 = map(list, zip(*nodes))
     for name in ("kes", "kes-microfacet"):

@@ -171,7 +171,10 @@ def check_nodes(model):
                       for k, i in which])  # d ln(rho_k) / d theta_h at the node
     bound = FLOAT32_NODE_REL + ANGLE_ERR32 * slope[:, None]
     big = up[:, None] & (ref > 1e-30)
-    assert np.all((rel(got, ref) <= bound)[big]), float((rel(got, ref) / bound)[big].max())
+    ratio = np.where(big, rel(got, ref) / bound, 0.0)
+    worst = np.unravel_index(np.argmax(ratio), ratio.shape)
+    assert ratio.max() <= 1.0, (float(ratio.max()), which[worst[0]], ref[worst], got[worst],
+                                wi[worst[0]].tolist(), wo[worst[0]].tolist())
 
 
 SUITE = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -282,14 +285,14 @@ def test_a_small_move_makes_a_small_change(label, precision):
 
 
 def test_mirror_value_is_the_orientation_average_and_the_blend_is_narrow():
-    """At theta_h = 0 the value is 1 / mean(1/rho_k); from theta_b = step (the first node) on, (1)
-    is untouched (the measured values are reproduced exactly on the specular plane at the nodes)."""
+    """At theta_h = 0 the value is 1 / mean(1/rho_k); from theta_b = 0.99 step (just inside the first
+    node) on, (1) is untouched (the measured values are reproduced exactly on the specular plane at the nodes)."""
     model = example_model("kes").with_params(diffuse=0.0)
     cv = model.curves
-    assert cv.theta_blend == pytest.approx(np.radians(3.0))
+    assert cv.theta_blend == pytest.approx(np.radians(0.99 * 3.0))
     e0 = 1.0 / np.array([model.params[n][0] for n in CURVE_NAMES])
     assert cv.rho_at(np.array([0.0]), np.array([0.0]), np.array([0.0]))[0] == pytest.approx(1 / e0.mean(), 1e-14)
-    th = np.array([cv.theta_blend, cv.theta_blend * (1 + 1e-9), 0.3])
+    th = np.array([cv.theta_blend, cv.step, 0.3])
     for k, psi in enumerate(np.radians([0.0, 45.0, 90.0, 135.0])):
         want = 1.0 / cv.reciprocals(th)[k]
         np.testing.assert_allclose(cv.rho_at(th, np.sin(th) * np.cos(psi), np.sin(th) * np.sin(psi)), want,

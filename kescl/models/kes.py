@@ -34,9 +34,11 @@ Rules kescl adds, each documented in formats/model.md:
 * Mirror blend: psi = phi_h is undefined at theta_h = 0, so the weights blend
   toward their psi-average 1/4 (the mean of the four reciprocals) as
   W_k = (1 - beta) w_k + beta / 4, beta = (1 - sin^2 theta_h / sin^2 theta_b)^2
-  inside theta_b = step (the first node), 0 outside (C1). The blend ends
-  exactly at the first node, so the curves are still reproduced exactly on
-  the specular plane at every node but theta_h = 0. (A 1-degree blend left a
+  inside theta_b = BLEND_FRACTION step, 0 outside (C1). The blend ends just
+  short of the first node (by more than float32's theta_h rounding, where a
+  blend weight of 1e-14 beside curves 12 decades apart still shows), so the
+  curves are reproduced exactly on the specular plane at every node but
+  theta_h = 0, in both precisions. (A 1-degree blend left a
   visible star at the centre of the satin's highlight, where its node-0
   values differ 5x between weft and warp.)
 * Pole: for strongly anisotropic inputs the right-hand side of (1) can reach
@@ -94,6 +96,7 @@ DEN_FLOOR = 1e-12  # floor of 4 cos(theta_i) cos(theta_o) in the microfacet form
 LN_TAIL_MAX = math.log(1e30)  # largest ln(1/rho) a tail node may reach (float32 exp stays finite)
 NODE0 = 16  # packed layout: header slots, then N_TABLES tables of one value per interval
 N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of the leaf contrast
+BLEND_FRACTION = 0.99  # the mirror blend ends at this fraction of the first node
 GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
 
 
@@ -175,7 +178,7 @@ class KesCurves:
         self.contrast_b = contrast ** params["correction_b"]  # b >= 0.5: 0 where isotropic
         self.leaf_coef = monotone_bernstein(self.contrast_b, self.step)  # (4, n - 1)
         self.inv_cap = 1.0 / params["pole_cap"]
-        self.theta_blend = self.step  # the mirror blend ends at the first node
+        self.theta_blend = BLEND_FRACTION * self.step  # the mirror blend ends just inside the first node
         self.r2_blend = math.sin(self.theta_blend) ** 2
         self.a = params["correction_a"]
         self.c = params["correction_c"]

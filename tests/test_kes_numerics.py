@@ -395,3 +395,24 @@ def test_microfacet_albedo_of_a_peaked_node_is_at_most_one():
         assert np.all(a <= 1.0 + 1e-6) and np.all(a > 0.2), (t, a)  # F(0) = 0.25 at eta = 3
     e = energy(model)
     assert e.max_albedo <= 1.0 + 1e-6 and np.isfinite(e.peak)
+
+
+def test_an_isotropic_capture_fits_no_four_leaf_pattern():
+    """Seed mode on an isotropic fabric (1% noise): the fitted eq. (3) term stays within noise of
+    nothing (it once came out a = -0.42, c at its 0.5 bound: rho(22.5 deg) / rho(0 deg) = 0.58)."""
+    from kescl.fit import fit_model
+    from test_fit_common import FULL_REDUCED_POSES, SPECULAR_POSES, model_capture
+
+    curve = (0.02 + 3.0 * np.exp(-(np.arange(15) * 3.0 / 12.0) ** 2)).tolist()
+    truth = model_from_dict({"model": "kes", "params": {"theta_h_step_deg": 3.0, "diffuse": 0.1,
+                                                       **{n: curve for n in CURVE_NAMES}}})
+    caps = [model_capture(truth, SPECULAR_POSES, noise=0.01, seed=1),
+            model_capture(truth, FULL_REDUCED_POSES, noise=0.01, seed=2)]
+    model, _ = fit_model(caps, "kes", mode="seed", seed=0, fix={"specular": 1.0})
+    cv = model.curves
+    th = np.radians(np.arange(3.0, 31.0, 3.0))
+    leaf = lambda psi: cv.rho_at(th, np.sin(th) * np.cos(psi), np.sin(th) * np.sin(psi))
+    plain = model.with_params(correction_a=0.0).curves
+    ratio = leaf(np.radians(22.5)) / plain.rho_at(th, np.sin(th) * np.cos(np.radians(22.5)),
+                                                 np.sin(th) * np.sin(np.radians(22.5)))
+    assert np.all(np.abs(ratio - 1.0) <= 0.03), (model.params["correction_a"], ratio)

@@ -306,8 +306,10 @@ def hemisphere_rule(curves: KesCurves, period: float = math.pi):
     """Product rule over (theta_h in [0, 90 deg], psi in [0, period)) for integrals of rho.
 
     Returns theta, psi (broadcastable grids) and weights including sin(theta_h)
-    (the solid angle). Error: see tests/test_kes_numerics.py (against
-    scipy.integrate.quad nested, relative <= 1e-7 on smooth curves, <= 1e-5 with poles).
+    (the solid angle). Stated error bound for Z: 1e-6 relative, tested against
+    nested adaptive scipy.integrate.quad (tests/test_kes_numerics.py; measured
+    4e-9 on the satin preset, 1e-13 on a peaked node). Pole-floor kinks are not
+    followed; they cost accuracy only where the floor is active.
     """
     th, wt = gauss_segments(curves.theta_breaks())
     ps, wp = gauss_segments(psi_breaks(period))

@@ -136,7 +136,10 @@ def masking_furnace(model, theta_i, phi_i, n_theta=512, n_phi=1024):
 def test_microfacet_albedo_at_most_one(theta_i_deg, phi_i_deg):
     model = example_model("kes-microfacet").with_params(diffuse=0.0, specular=1.0)
     ti, pi_ = np.radians(theta_i_deg), np.radians(phi_i_deg)
-    furnace = masking_furnace(model, ti, pi_)
+    # the wo-space midpoint rule converges slowly at grazing incidence (89 deg: 1.005 at
+    # 512 x 1024, 0.993 at 1024 x 2048, 0.991 by the half-vector rule of kescl.energy)
+    fine = theta_i_deg >= 80
+    furnace = masking_furnace(model, ti, pi_, *((1024, 2048) if fine else (512, 1024)))
     assert furnace <= 1.0 + 3e-3  # quadrature error at grazing incidence
     # little is lost: only what reflects below the horizon or is masked
     assert furnace > 0.9

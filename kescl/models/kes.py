@@ -34,8 +34,13 @@ Rules kescl adds, each documented in formats/model.md:
 * Mirror blend: psi = phi_h is undefined at theta_h = 0, so the weights blend
   toward their psi-average 1/4 (the mean of the four reciprocals) as
   W_k = (1 - beta) w_k + beta / 4, beta = (1 - sin^2 theta_h / sin^2 theta_b)^2
-  inside theta_b = min(1 degree, step / 2), 0 outside (C1). Outside the blend
-  the curves are reproduced exactly on the specular plane at the nodes.
+  inside theta_b = BLEND_FRACTION step, 0 outside (C1). The blend ends just
+  short of the first node (by more than float32's theta_h rounding, where a
+  blend weight of 1e-14 beside curves 12 decades apart still shows), so the
+  curves are reproduced exactly on the specular plane at every node but
+  theta_h = 0, in both precisions. (A 1-degree blend left a
+  visible star at the centre of the satin's highlight, where its node-0
+  values differ 5x between weft and warp.)
 * Pole: for strongly anisotropic inputs the right-hand side of (1) can reach
   zero or go negative between measured orientations. It is floored at
   min_k e_k / pole_cap = 1 / (pole_cap max_k rho_k) at the same theta_h, so
@@ -89,9 +94,9 @@ CURVE_NAMES = ("rho_0", "rho_45", "rho_90", "rho_135")
 COS_FLOOR = 1e-4  # default floor of cos(theta_i) cos(theta_o) in the paper form
 DEN_FLOOR = 1e-12  # floor of 4 cos(theta_i) cos(theta_o) in the microfacet form
 LN_TAIL_MAX = math.log(1e30)  # largest ln(1/rho) a tail node may reach (float32 exp stays finite)
-BLEND_MAX_DEG = 1.0  # mirror blend angle theta_b = min(1 degree, step / 2)
 NODE0 = 16  # packed layout: header slots, then N_TABLES tables of one value per interval
 N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of the leaf contrast
+BLEND_FRACTION = 0.99  # the mirror blend ends at this fraction of the first node
 GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
 
 
@@ -173,7 +178,7 @@ class KesCurves:
         self.contrast_b = contrast ** params["correction_b"]  # b >= 0.5: 0 where isotropic
         self.leaf_coef = monotone_bernstein(self.contrast_b, self.step)  # (4, n - 1)
         self.inv_cap = 1.0 / params["pole_cap"]
-        self.theta_blend = min(math.radians(BLEND_MAX_DEG), 0.5 * self.step)
+        self.theta_blend = BLEND_FRACTION * self.step  # the mirror blend ends just inside the first node
         self.r2_blend = math.sin(self.theta_blend) ** 2
         self.a = params["correction_a"]
         self.c = params["correction_c"]
@@ -218,23 +223,63 @@ class KesCurves:
         w = keep * orientation_weights(c, s) + 0.25 * (1.0 - keep)
         inv = np.sum(w * e, axis=0)                                   # eq. (1)
         inv = np.maximum(inv, e.min(axis=0) * self.inv_cap)           # pole rule
-        rho = 1.0 / inv
+        return self._leaf(theta_h, hx, hy) / inv                      # eq. (3)
+
+    def condition(self, theta_h: np.ndarray, hx: np.ndarray, hy: np.ndarray) -> np.ndarray:
+        """kappa = sum_k e_k / (1/rho): how much rounding in the weights (of psi) is amplified.
+
+        1 for equal curves; large only between orientations whose curves differ by
+        decades (near a pole, or beside a measured orientation whose curve is far
+        above the others). The kernels' documented bounds scale with it.
+        """
+        e = self.reciprocals(theta_h)
+        return np.sum(e, axis=0) / (1.0 / self.rho_at(theta_h, hx, hy) * self._leaf(theta_h, hx, hy))
+
+    def log_slope(self, theta_h: np.ndarray) -> np.ndarray:
+        """max_k |d ln(1/rho_k) / d theta_h| (1/rad): how much an error in theta_h is amplified."""
+        i, t = self._locate(theta_h)
+        b, s = self.coef, 1.0 - t
+        d = 3.0 * ((b[:, 1, i] - b[:, 0, i]) * s * s + 2.0 * (b[:, 2, i] - b[:, 1, i]) * s * t
+                   + (b[:, 3, i] - b[:, 2, i]) * t * t) / self.step
+        return np.abs(d).max(axis=0)
+
+    def _leaf(self, theta_h, hx, hy):
         if self.a == 0.0:
-            return rho
-        sin4 = 4.0 * c * s * (c - s) * (c + s)                       # sin 4 psi
-        leaf = keep * bernstein(self.leaf_coef, i, t) * np.abs(sin4) ** self.c
-        return rho * (1.0 + self.a * leaf)                            # eq. (3)
+            return 1.0
+        i, t = self._locate(theta_h)
+        r = np.hypot(hx, hy)
+        safe = np.where(r > 0, r, 1.0)
+        c, s = np.where(r > 0, hx / safe, 0.0), np.where(r > 0, hy / safe, 0.0)
+        keep = 1.0 - (1.0 - np.minimum(r * r / self.r2_blend, 1.0)) ** 2
+        sin4 = 4.0 * c * s * (c - s) * (c + s)
+        return 1.0 + self.a * keep * bernstein(self.leaf_coef, i, t) * np.abs(sin4) ** self.c
 
     def theta_breaks(self) -> np.ndarray:
         """Segment ends in theta_h that a quadrature of rho must respect, up to 90 degrees.
 
         The nodes (the cubic changes there), the blend edge, and subdivisions
-        of any interval where ln(1/rho_k) moves by more than one unit (a
-        peaked node makes a cusp far narrower than the node spacing).
+        of any interval where ln(1/rho_k) moves by more than two units (a
+        peaked node makes a cusp far narrower than the node spacing), so each
+        Gauss-Legendre segment sees exp of a cubic varying by at most e^2.
+        Where consecutive intervals are all exactly linear in ln(1/rho) (the
+        tail), the node breaks are dropped until the curves have moved by two
+        units; runs of intervals where every curve is below 1e-18 of the
+        largest value anywhere are merged too (they cannot matter).
         """
-        var = np.abs(np.diff(self.coef, axis=1)).sum(axis=1).max(axis=0)  # control-polygon variation
-        parts = np.clip(np.ceil(var), 1, 256).astype(int)
-        pieces = [i * self.step + self.step * np.arange(k) / k for i, k in enumerate(parts)]
+        d = np.diff(self.coef, axis=1)                                   # (4, 3, n - 1)
+        var = np.abs(d).sum(axis=1).max(axis=0)                          # control-polygon variation
+        parts = np.clip(np.ceil(var / 2.0), 1, 256).astype(int)
+        linear = np.all(np.abs(d - d[:, :1]) <= 1e-9 * (1.0 + np.abs(d[:, :1])), axis=(0, 1))
+        low = self.coef.min(axis=(0, 1))                 # ln(1/rho) of each interval's largest value
+        negligible = low > low.min() + math.log(1e18)
+        pieces, moved = [], np.inf
+        for i, k in enumerate(parts):
+            smooth_join = i > 0 and ((linear[i] and linear[i - 1]) or (negligible[i] and negligible[i - 1]))
+            if smooth_join and moved + var[i] <= 2.0:
+                moved += var[i]
+                continue
+            pieces.append(i * self.step + self.step * np.arange(k) / k)
+            moved = var[i] if k == 1 else np.inf
         breaks = np.concatenate(pieces + [[self.theta_blend, 0.5 * np.pi]])
         return np.unique(breaks[breaks <= 0.5 * np.pi])
 
@@ -261,8 +306,10 @@ def hemisphere_rule(curves: KesCurves, period: float = math.pi):
     """Product rule over (theta_h in [0, 90 deg], psi in [0, period)) for integrals of rho.
 
     Returns theta, psi (broadcastable grids) and weights including sin(theta_h)
-    (the solid angle). Error: see tests/test_kes_numerics.py (against
-    scipy.integrate.quad nested, relative <= 1e-7 on smooth curves, <= 1e-5 with poles).
+    (the solid angle). Stated error bound for Z: 1e-6 relative, tested against
+    nested adaptive scipy.integrate.quad (tests/test_kes_numerics.py; measured
+    4e-9 on the satin preset, 1e-13 on a peaked node). Pole-floor kinks are not
+    followed; they cost accuracy only where the floor is active.
     """
     th, wt = gauss_segments(curves.theta_breaks())
     ps, wp = gauss_segments(psi_breaks(period))
@@ -349,6 +396,13 @@ class _KesBase(Model):
         r = np.hypot(h[:, 0], h[:, 1])
         theta_h = np.arctan2(r, h[:, 2])  # arccos loses digits near 0
         return self.curves.rho_at(theta_h, h[:, 0], h[:, 1])
+
+    def condition(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(kappa, log-slope) of KesCurves at the pairs' half vectors: the kernels' error
+        bounds scale with them (formats/model.md, "Numerical guarantees")."""
+        h = half_vector(wi, wo)
+        th = np.arctan2(np.hypot(h[:, 0], h[:, 1]), h[:, 2])
+        return self.curves.condition(th, h[:, 0], h[:, 1]), self.curves.log_slope(th)
 
 
 class KesModel(_KesBase):

@@ -162,8 +162,8 @@ def test_seed_curves_leave_the_diffuse_out_noise_free():
     for key in LEAF:
         assert model.params[key] == pytest.approx(truth.params[key], rel=1e-3), key
     np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=2e-3)
-    for name in CURVE_NAMES:     # the curves are the specular part alone
-        np.testing.assert_allclose(model.params[name], truth.params[name], rtol=2e-3)
+    for name in CURVE_NAMES:     # the curves are the specular part alone (to the diffuse's 1e-4 tolerance / pi)
+        np.testing.assert_allclose(model.params[name], truth.params[name], rtol=2e-3, atol=1e-4)
     assert prov["fit"]["seed_curves"]["diffuse_removed"] == pytest.approx(np.mean(COLOURED), rel=2e-3)
 
 

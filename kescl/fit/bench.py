@@ -41,7 +41,7 @@ def _least_squares_run(problem) -> dict:
 
     p = problem
     t0 = time.perf_counter()
-    space = ParameterSpace(p.cls, p.params, p.free, p.per_channel, p.derive)
+    space = ParameterSpace(p.cls, p.params, p.free, p.per_channel)
     prepared = p.loss.prepare(p.samples.value, p.samples.wi[:, 2])
     root_m = math.sqrt(prepared.m)
     trace, state = [], {"n": 0, "best": math.inf}

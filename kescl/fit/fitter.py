@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -21,6 +22,28 @@ MODES = ("auto", "seed", "free")
 RGB_MODES = ("auto", "per-channel", "achromatic")
 FRESNEL_MIN_THETA_D_SPAN_DEG = 5.0   # below this the Fresnel index only rescales (degenerate with specular)
 LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to inform the four-leaf correction
+# Seed mode takes the diffuse out of the curves by alternation: fit with the curves built at a
+# diffuse d, rebuild them at the next d, refit (local, from the last result) until the fitted
+# channel-mean diffuse g(d) and d agree within SEED_DIFFUSE_TOL. The next d is the secant step on
+# g(d) - d (plain iteration d <- g(d) closed the gap by only ~0.4x a round: 8 rounds on the
+# diffuse satin of tests/test_fit_seed.py; the secant needs 3-4). Rebuilding the curves inside every
+# evaluation (the same fixed point, one optimisation) cost a new normalisation of kes-microfacet's
+# distribution per evaluation: 0.7 s -> 140 s for 116 samples on the loaded 2-core machine.
+SEED_DIFFUSE_ROUNDS = 8
+SEED_DIFFUSE_TOL = 1e-4
+
+
+def _next_diffuse(rounds: list[dict]) -> float:
+    """Secant step toward g(d) = d from the last two rounds (plain iteration after the first)."""
+    d1, g1 = rounds[-1]["curves_built_at_diffuse"], rounds[-1]["fitted_diffuse"]
+    if len(rounds) < 2:
+        return g1
+    d0, g0 = rounds[-2]["curves_built_at_diffuse"], rounds[-2]["fitted_diffuse"]
+    h0, h1 = g0 - d0, g1 - d1
+    if h1 == h0 or d1 == d0:
+        return g1
+    step = d1 - h1 * (d1 - d0) / (h1 - h0)
+    return float(min(max(step, 0.0), 1.0)) if math.isfinite(step) else g1
 
 
 def seeded_models() -> list[str]:
@@ -81,7 +104,6 @@ class FitProblem:
     optimizer: free_mode.Optimizer
     seed_report: dict | None
     seed: SpecularSeed | None = None     # seed mode: the curves follow the fitted diffuse
-    derive: object = None
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
@@ -108,7 +130,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
     samples = pool(captures, names)
     params = _start_params(cls, init, fix)
 
-    seed_report = seed = derive = None
+    seed_report = seed = None
     curve_names = tuple(cls.seed_curves)
     if seeded and (mode == "seed" or params[curve_names[0]] is None):
         try:
@@ -121,10 +143,8 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
         diffuse0 = float(np.mean(params[cls.diffuse_param])) if cls.diffuse_param else 0.0
         params.update(seed.curves(diffuse0))
         seed_report = seed.report(diffuse0)
-        if mode == "seed" and cls.diffuse_param:
-            derive = seed.derive(cls.diffuse_param)
-        else:
-            seed = None
+        if not (mode == "seed" and cls.diffuse_param and cls.diffuse_param not in fix):
+            seed = None                                 # curves stay as built (free mode, or a fixed diffuse)
     params = cls(params, source="the fit's starting point").to_dict()["params"]
 
     schema = {p.name: p for p in cls.schema}
@@ -149,7 +169,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
         raise KesclError(f"{samples.n} sample(s) cannot determine {coords} free coordinates of "
                          f"'{model_name}'; give more samples or --fix some parameters.")
     return FitProblem(cls, mode, samples, params, free_names, held, fix, per_channel, loss, loss_fn, opt,
-                      seed_report, seed, derive)
+                      seed_report, seed)
 
 
 def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time: float | None = None,
@@ -160,12 +180,31 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     t0 = time.perf_counter() if t0 is None else t0
     p = problem
     bar = progress_bar(None, desc=f"fit {p.cls.name}", unit="eval", enabled=progress)
+    params, opt, rounds, evaluations, refused, stages = p.params, p.optimizer, [], 0, 0, []
+    built_at = float(np.mean(p.params[p.cls.diffuse_param])) if p.seed is not None else None
     try:
-        result = free_mode.optimise(p.cls, p.params, p.free, p.samples, p.loss, p.optimizer, seed=seed,
-                                    rgb_per_channel=p.per_channel, max_time=max_time,
-                                    on_eval=lambda n: bar.update(1), t0=t0, derive=p.derive)
+        for r in range(SEED_DIFFUSE_ROUNDS if p.seed is not None else 1):
+            left = None if max_time is None else max(max_time - (time.perf_counter() - t0), 1e-3)
+            result = free_mode.optimise(p.cls, params, p.free, p.samples, p.loss, opt, seed=seed,
+                                        rgb_per_channel=p.per_channel, max_time=left,
+                                        on_eval=lambda n: bar.update(1), t0=t0)
+            evaluations += result["evaluations"]
+            refused += result["refused"]
+            stages += [{**st, "round": r + 1} for st in result["stages"]] if p.seed is not None else result["stages"]
+            if p.seed is None:
+                break
+            fitted = float(np.mean(result["params"][p.cls.diffuse_param]))
+            rounds.append({"curves_built_at_diffuse": built_at, "fitted_diffuse": fitted,
+                           "loss": result["loss"]})
+            if abs(fitted - built_at) <= SEED_DIFFUSE_TOL or (max_time is not None and
+                                                              time.perf_counter() - t0 > max_time):
+                break
+            built_at = _next_diffuse(rounds)
+            params = {**result["params"], **p.seed.curves(built_at)}
+            opt = free_mode.Optimizer(None, opt.local_alg, 1)   # the basin is found: polish from there
     finally:
         bar.close()
+    result = {**result, "evaluations": evaluations, "refused": refused, "stages": stages}
     model = _checked_model(p.cls, result["params"])
     wall = time.perf_counter() - t0
     score = score_samples(model, p.samples)
@@ -197,8 +236,8 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     }
     if result["note"]:
         fit["note"] = result["note"]
-    if p.seed is not None:   # the curves as fitted: the diffuse that came out of them
-        fit["seed_curves"] = p.seed.report(float(np.mean(model.params[p.cls.diffuse_param])))
+    if p.seed is not None:   # the curves as written: built at the diffuse of the last round's start
+        fit["seed_curves"] = {**p.seed.report(built_at), "diffuse_rounds": rounds}
     elif p.seed_report is not None:
         fit["seed_curves"] = p.seed_report
     if hasattr(model, "poles"):

@@ -175,11 +175,10 @@ def _local_opt(alg: str, k: int, objective, initial_step: float | None = None, f
 
 def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Loss, optimizer: Optimizer,
              seed: int = 0, rgb_per_channel: bool = True, max_time: float | None = None,
-             on_eval=None, t0: float | None = None, derive=None) -> dict:
+             on_eval=None, t0: float | None = None) -> dict:
     """Minimise ``loss`` over the ``free`` parameters from ``start``; returns the best parameters and a record.
 
-    ``t0`` (a time.perf_counter() value) is the clock of the trace, by default now; ``derive``
-    recomputes dependent parameters after each decode (:class:`~kescl.fit.space.ParameterSpace`).
+    ``t0`` (a time.perf_counter() value) is the clock of the trace, by default now.
     """
     t0 = time.perf_counter() if t0 is None else t0
     deadline = None if max_time is None else t0 + max_time
@@ -200,7 +199,7 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
             running[-1].force_stop()
         return total["evaluations"]
 
-    space = ParameterSpace(model_cls, start, free, rgb_per_channel, derive)
+    space = ParameterSpace(model_cls, start, free, rgb_per_channel)
     full = Objective(space, samples, loss, clock=t0, on_eval=watch)
     if space.k == 0:
         full.value(np.zeros(0))
@@ -213,7 +212,7 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
     starts: list[np.ndarray] = []
     gfree = [n for n in dict.fromkeys(c.name for c in space.coords if not c.local_only)]
     if optimizer.global_alg and gfree:
-        gspace = ParameterSpace(model_cls, start, gfree, rgb_per_channel=False, derive=derive)
+        gspace = ParameterSpace(model_cls, start, gfree, rgb_per_channel=False)
         index = _stride(samples.n, GLOBAL_SAMPLES)
         gobj = Objective(gspace, samples.subset(index), loss, clock=t0, on_eval=watch)
         objectives.append(gobj)

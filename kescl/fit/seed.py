@@ -17,8 +17,10 @@ paper form, whose curves are then the measured specular BRDF; for a form with
 a normalised distribution (``curves_normalised``) s = F G / (4 pi cos theta_i
 cos theta_o), and the curves are rescaled to the measured peak (only their
 shape matters). The diffuse comes out jointly with the fit: the curves are a
-function of the fitted rho_d (:meth:`SpecularSeed.curves`, recomputed at every
-evaluation), so the distribution never carries the floor. A node keeps at
+function of rho_d (:meth:`SpecularSeed.curves`), and the fitter alternates
+fit and rebuild until the fitted rho_d and the one the curves were built at
+agree (kescl.fit.fitter.SEED_DIFFUSE_ROUNDS), so the distribution does not
+carry the floor. A node keeps at
 least SUBTRACT_KEEP of its reading, so no trial diffuse empties a curve.
 Dark or zero readings are accepted: a node whose value is below the schema's
 lower bound is raised to it, and the report lists it (``floored_nodes``,
@@ -227,10 +229,6 @@ class SpecularSeed:
         for name in self.names:  # rounding (1/(1/x), the scale) must not step outside the bounds
             params[name] = np.clip(params[name], self.lo, self.hi)
         return params
-
-    def derive(self, diffuse_param: str):
-        """A ParameterSpace ``derive``: the curves at the decoded point's channel-mean diffuse."""
-        return lambda params: self.curves(float(np.mean(params[diffuse_param])))
 
     def report(self, diffuse: float = 0.0) -> dict:
         floored = {}

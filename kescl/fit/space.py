@@ -14,9 +14,6 @@ express are reparametrised so that the whole box is feasible: for
 a model that declares an energy budget (Model.energy_budget, e.g.
 diffuse + specular <= 1 per channel), the coordinate of ``specular`` is its
 share of the remaining budget, specular = share * (1 - diffuse).
-
-``derive`` (seed mode) recomputes parameters that follow from the free ones
-(the curves from the fitted diffuse) after every decode.
 """
 
 from __future__ import annotations
@@ -51,14 +48,12 @@ class Coord:
 class ParameterSpace:
     """Maps x in [0, 1]^k to a full parameter dict (free coordinates over fixed values)."""
 
-    def __init__(self, model_cls: type[Model], start: dict, free: list[str], rgb_per_channel: bool,
-                 derive=None):
+    def __init__(self, model_cls: type[Model], start: dict, free: list[str], rgb_per_channel: bool):
         self.model_cls = model_cls
         self.schema = {p.name: p for p in model_cls.schema}
         self.fixed = {k: (np.array(v, dtype=np.float64) if isinstance(v, (list, np.ndarray)) else v)
                       for k, v in start.items()}
         self.budget = model_cls.energy_budget
-        self.derive = derive
         self.rgb_per_channel = rgb_per_channel
         coords = []
         for name in free:
@@ -127,8 +122,6 @@ class ParameterSpace:
             name, other, total = self.budget
             if name in self._names:                               # decoded as a share
                 params[name] = params[name] * np.maximum(total - np.asarray(params[other]), 0.0)
-        if self.derive is not None:
-            params.update(self.derive(params))
         return params
 
     def encode(self, params: dict) -> np.ndarray:

@@ -184,9 +184,8 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     built_at = float(np.mean(p.params[p.cls.diffuse_param])) if p.seed is not None else None
     try:
         for r in range(SEED_DIFFUSE_ROUNDS if p.seed is not None else 1):
-            left = None if max_time is None else max(max_time - (time.perf_counter() - t0), 1e-3)
             result = free_mode.optimise(p.cls, params, p.free, p.samples, p.loss, opt, seed=seed,
-                                        rgb_per_channel=p.per_channel, max_time=left,
+                                        rgb_per_channel=p.per_channel, max_time=max_time,  # since t0
                                         on_eval=lambda n: bar.update(1), t0=t0)
             evaluations += result["evaluations"]
             refused += result["refused"]
@@ -196,9 +195,9 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
             fitted = float(np.mean(result["params"][p.cls.diffuse_param]))
             rounds.append({"curves_built_at_diffuse": built_at, "fitted_diffuse": fitted,
                            "loss": result["loss"]})
-            if abs(fitted - built_at) <= SEED_DIFFUSE_TOL or (max_time is not None and
-                                                              time.perf_counter() - t0 > max_time):
-                break
+            if (abs(fitted - built_at) <= SEED_DIFFUSE_TOL or r + 1 == SEED_DIFFUSE_ROUNDS
+                    or (max_time is not None and time.perf_counter() - t0 > max_time)):
+                break                                   # the result's curves are those built at built_at
             built_at = _next_diffuse(rounds)
             params = {**result["params"], **p.seed.curves(built_at)}
             opt = free_mode.Optimizer(None, opt.local_alg, 1)   # the basin is found: polish from there

@@ -170,7 +170,7 @@ def test_seed_curves_leave_the_diffuse_out_noise_free():
 def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_percent_noise():
     """1 % noise on both captures. The estimate is noise-limited, not biased: over noise seeds 10..17
     (fit seeds 0..7) a and c stayed within 0.6 % and b had a spread of 0.75 % (one draw of eight at
-    -1.2 %), as without any diffuse on the same draws (b 0.889 and 0.911 at the extremes, spread
+    -1.3 %), as without any diffuse on the same draws (b 0.889 and 0.911 at the extremes, spread
     0.7 %); this is draw 13/23 (fit seed 3). At draw 10/20 the loss at the fit, 5.394e-6, is below
     the loss at the true parameters, 5.518e-6: the optimum itself lies there."""
     truth = _leaf_truth(COLOURED)

@@ -171,8 +171,9 @@ def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_perce
     """1 % noise on both captures. The estimate is noise-limited, not biased: over noise seeds 10..17
     (fit seeds 0..7) a and c stayed within 0.6 % and b had a spread of 0.75 % (one draw of eight at
     -1.3 %), as without any diffuse on the same draws (b 0.889 and 0.911 at the extremes, spread
-    0.7 %); this is draw 13/23 (fit seed 3). At draw 10/20 the loss at the fit, 5.394e-6, is below
-    the loss at the true parameters, 5.518e-6: the optimum itself lies there."""
+    0.7 %); this is draw 13/23 (fit seed 3). At draw 10/20 (with the curves then rebuilt inside each
+    evaluation) the loss at the fit, 5.394e-6, was below the loss at the true parameters, 5.518e-6:
+    the optimum itself lies there."""
     truth = _leaf_truth(COLOURED)
     spec = model_capture(truth, SPECULAR_POSES, noise=0.01, seed=13)
     full = model_capture(truth, FULL_REDUCED_POSES, noise=0.01, seed=23)

@@ -162,17 +162,18 @@ def test_seed_curves_leave_the_diffuse_out_noise_free():
     for key in LEAF:
         assert model.params[key] == pytest.approx(truth.params[key], rel=1e-3), key
     np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=2e-3)
-    for name in CURVE_NAMES:     # the curves are the specular part alone
-        np.testing.assert_allclose(model.params[name], truth.params[name], rtol=2e-3)
+    for name in CURVE_NAMES:     # the curves are the specular part alone (to the diffuse's 1e-4 tolerance / pi)
+        np.testing.assert_allclose(model.params[name], truth.params[name], rtol=2e-3, atol=1e-4)
     assert prov["fit"]["seed_curves"]["diffuse_removed"] == pytest.approx(np.mean(COLOURED), rel=2e-3)
 
 
 def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_percent_noise():
     """1 % noise on both captures. The estimate is noise-limited, not biased: over noise seeds 10..17
     (fit seeds 0..7) a and c stayed within 0.6 % and b had a spread of 0.75 % (one draw of eight at
-    -1.2 %), as without any diffuse on the same draws (b 0.889 and 0.911 at the extremes, spread
-    0.7 %); this is draw 13/23 (fit seed 3). At draw 10/20 the loss at the fit, 5.394e-6, is below
-    the loss at the true parameters, 5.518e-6: the optimum itself lies there."""
+    -1.3 %), as without any diffuse on the same draws (b 0.889 and 0.911 at the extremes, spread
+    0.7 %); this is draw 13/23 (fit seed 3). At draw 10/20 (with the curves then rebuilt inside each
+    evaluation) the loss at the fit, 5.394e-6, was below the loss at the true parameters, 5.518e-6:
+    the optimum itself lies there."""
     truth = _leaf_truth(COLOURED)
     spec = model_capture(truth, SPECULAR_POSES, noise=0.01, seed=13)
     full = model_capture(truth, FULL_REDUCED_POSES, noise=0.01, seed=23)

@@ -76,9 +76,14 @@ def eval_error(path, model, n: int = 2000, seed: int = 1) -> dict:
     return {"median": float(np.median(rel)), "p90": float(np.percentile(rel, 90)), "pairs": int(keep.sum())}
 
 
-def chi2_test(path, wi, samples: int = 200_000, res_phi: int = 48, res_z: int = 24, ires: int = 8,
+def chi2_test(path, wi, samples: int = 1_000_000, res_phi: int = 48, res_z: int = 24, ires: int = 8,
               seed: int = 0, alpha: float = 0.01, tests: int = 1) -> dict:
-    """Pearson's chi-square of Mitsuba's sample() against its pdf() for incidence ``wi``."""
+    """Pearson's chi-square of Mitsuba's sample() against its pdf() for incidence ``wi``.
+
+    One million samples, mitsuba.chi2's own default: at 200,000 the satin's (30, 20) degree
+    incidence read p = 0.0006 while 50,000 and 800,000 prefixes of the same stream read
+    0.15 and 0.18, a chance low rather than a trend; a million holds p at 0.17 and 0.48
+    for the two tested incidences."""
     from scipy.stats import chi2
 
     mi = mitsuba()

@@ -39,7 +39,7 @@ import numpy as np
 from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.models import Model
-from kescl.tabulate import (IsoGridJob, _grid, azimuth_angles, computed_cells, grid_planes,
+from kescl.tabulate import (IsoGridJob, _computed, azimuth_angles, computed_cells, grid_planes,
                             tabulate_iso, tabulate_iso_reference)
 
 FLOOR_FRACTION = 1e-6
@@ -72,9 +72,9 @@ class _Geometry:
     def __init__(self, dr, model: Model, shape):
         from drjit.llvm import Float, UInt32
 
-        i, j, k, *_ = _grid(shape, model.iso_mirror_symmetric)
-        th, td, pd = geo.merl_bin_centers(shape)
-        planes = grid_planes(th[i], td[j], pd[k]).astype(np.float32)
+        # the same cells at the same sample points as kescl's grid kernel (partly-above cells too)
+        i, j, k, th, td, pd = _computed(tuple(shape), model.iso_mirror_symmetric)
+        planes = grid_planes(th, td, pd).astype(np.float32)
         (self.st, self.ct, self.sd, self.cd, self.ix, self.iy, self.ci, self.ox, self.oy,
          self.co) = [Float(p) for p in planes]
         n_td, n_pd = shape[1], shape[2]

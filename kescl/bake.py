@@ -348,22 +348,9 @@ def _run_jobs(jobs: list[dict], scheduler: str | None, workers: int | None) -> l
         return []
     if scheduler is None and len(jobs) < LOCAL_CLUSTER_MIN:
         return [bake_material_job(j) for j in jobs]
-    import logging
+    from kescl.cluster import dask_client
 
-    from dask.distributed import Client, LocalCluster
-
-    cluster = None
-    try:
-        if scheduler:
-            client = Client(scheduler, timeout="10s")
-        else:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster)
-    except OSError as exc:
-        raise KesclError(f"cannot reach the Dask scheduler {scheduler or '(local cluster)'} ({exc}); "
-                         "check --scheduler.") from None
-    try:
+    with dask_client(scheduler, workers) as client:
         quiet = [{**j, "show_progress": False} for j in jobs]
         futures = [client.submit(bake_material_job, j, pure=False, key=f"bake-{j['digest']}-{k}")
                    for k, j in enumerate(quiet)]
@@ -375,10 +362,6 @@ def _run_jobs(jobs: list[dict], scheduler: str | None, workers: int | None) -> l
                 results.append({"material": j["material"],
                                 "error": f"the Dask worker failed ({type(exc).__name__}: {exc})"})
         return results
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 # --- the bake -------------------------------------------------------------------------

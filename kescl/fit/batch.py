@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
-import logging
 import time
 import traceback
 from pathlib import Path
@@ -143,8 +142,9 @@ def fit_batch(groups: list[str], models: list[str], out_dir, options: dict | Non
     ``force`` (kescl.fileio.check_outputs); unchanged fits are skipped and
     summary.tsv is the batch's own record, rewritten on every run.
     """
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import as_completed
 
+    from kescl.cluster import dask_client
     from kescl.fit.fitter import fit_model  # noqa: F401  (import errors surface here, not per task)
     from kescl.models import get_model_class
 
@@ -172,18 +172,7 @@ def fit_batch(groups: list[str], models: list[str], out_dir, options: dict | Non
     say = echo or (lambda msg: None)
     say(f"{len(jobs)} fit(s): {len(jobs) - len(todo)} unchanged, {len(todo)} to run")
     if todo:
-        cluster = None
-        try:
-            if scheduler:
-                client = Client(scheduler, timeout="10s")
-            else:
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
-                client = Client(cluster)
-        except OSError as exc:
-            raise KesclError(f"cannot reach the Dask scheduler {scheduler or '(local cluster)'} ({exc}); "
-                             f"check --scheduler.") from None
-        try:
+        with dask_client(scheduler, workers) as client:
             futures = {client.submit(run_job, jobs[i], pure=False, key=f"fit-{jobs[i]['key'] or i}-{i}"): i
                        for i in todo}
             done = 0
@@ -200,10 +189,6 @@ def fit_batch(groups: list[str], models: list[str], out_dir, options: dict | Non
                 detail = (f"loss {r['loss']:.4g} in {r['wall_s']:.1f} s" if r["status"] == "fitted"
                           else r["message"])
                 say(f"[{done}/{len(todo)}] {r['status']} {r['capture']} x {r['model']}: {detail}")
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     ordered = [rows[i] for i in range(len(jobs))]
     write_summary(out_dir / SUMMARY, ordered)
     return ordered

@@ -49,7 +49,8 @@ def test_the_half_vector_rule_agrees_with_a_direct_quadrature(name):
 def test_every_preset_above_one_warns_and_no_other(name, tmp_path):
     model = load_model(EXAMPLES / name)
     over = energy(model).max_albedo > 1.0
-    res = run("tabulate", EXAMPLES / name, "-o", tmp_path / "t.binary", "--shape", "8,8,16", "--azimuths", 2)
+    res = run("tabulate", EXAMPLES / name, "-o", tmp_path / "t.binary", "--shape", "8,8,16", "--azimuths", 2,
+              "--non-standard-size")
     assert res.exit_code == 0, res.output
     warned = [line for line in res.output.splitlines() if "albedo reaches" in line]
     assert len(warned) == (1 if over else 0), res.output

@@ -6,7 +6,8 @@
 holding the case's files. A bad case passes when the command exits non-zero
 with no traceback, its last line names the input, no file was added to the
 folder and every input is unchanged; a control passes when it exits 0.
-Results are one JSON object per command; the process's peak RSS is recorded.
+Results are one JSON object per command; the process's peak RSS over the bad cases
+(run first, before the controls) is recorded.
 """
 
 from __future__ import annotations
@@ -122,16 +123,24 @@ def main(argv=None) -> int:
     resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     os.environ.setdefault("TQDM_DISABLE", "1")
     cases = [Case.from_json(d) for d in json.loads(Path(cases_path).read_text())]
-    rows = []
+    rows = [None] * sum(len(c.commands) for c in cases)
+    order = [(k, j, n) for n, (k, j) in enumerate((k, j) for k, c in enumerate(cases)
+                                                   for j in range(len(c.commands)))]
+    # Bad cases first, and the peak read before the controls run: "peak memory" is what bad
+    # input costs, while a valid control may compile OpenCL kernels (LLVM's own ~1 GiB
+    # when PoCL's cache is cold).
+    order.sort(key=lambda t: cases[t[0]].valid)
+    peak = 0
     with tempfile.TemporaryDirectory(prefix="kescl-hostile-") as tmp:
-        for k, case in enumerate(cases):
-            for j, args in enumerate(case.commands):
-                folder = Path(tmp) / f"{k}-{j}"
-                folder.mkdir()
-                materialise(case, folder)
-                rows.append(run_command(case, args, folder, timeout))
-                shutil.rmtree(folder, ignore_errors=True)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        for k, j, n in order:
+            if cases[k].valid and not peak:
+                peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+            folder = Path(tmp) / f"{k}-{j}"
+            folder.mkdir()
+            materialise(cases[k], folder)
+            rows[n] = run_command(cases[k], cases[k].commands[j], folder, timeout)
+            shutil.rmtree(folder, ignore_errors=True)
+    peak = peak or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     Path(results_path).write_text(json.dumps({"rows": rows, "peak_rss_bytes": peak}))
     return 0
 

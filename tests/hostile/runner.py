@@ -114,6 +114,16 @@ def run_command(case: Case, args: list[str], folder: Path, timeout: float) -> di
     return {**row, "ok": not problems, "problem": "; ".join(problems), "message": last}
 
 
+def peak_rss() -> int:
+    """This program's peak resident memory in bytes: VmHWM of its own address space. (Not
+    getrusage's ru_maxrss, which Linux carries across exec from the forked parent, here
+    pytest's whole process.)"""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     cases_path, results_path = argv[0], argv[1]
@@ -134,13 +144,13 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="kescl-hostile-") as tmp:
         for k, j, n in order:
             if cases[k].valid and not peak:
-                peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+                peak = peak_rss()
             folder = Path(tmp) / f"{k}-{j}"
             folder.mkdir()
             materialise(cases[k], folder)
             rows[n] = run_command(cases[k], cases[k].commands[j], folder, timeout)
             shutil.rmtree(folder, ignore_errors=True)
-    peak = peak or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = peak or peak_rss()
     Path(results_path).write_text(json.dumps({"rows": rows, "peak_rss_bytes": peak}))
     return 0
 

@@ -83,7 +83,9 @@ def test_device_over_a_pty_behaves_like_hardware(pty_device):
 
 
 def test_device_answers_a_retried_sequence_number_from_its_cache():
-    device = VirtualOGM(SimOptions(speedup=10000))
+    # slow motion (about a second of homing): the second HOME must find the axes still busy
+    # however loaded the machine is (at 10000x the move ends within a millisecond)
+    device = VirtualOGM(SimOptions(speedup=10))
     home = device.handle(P.encode(1, "HOME"))
     assert device.handle(P.encode(1, "HOME")) == home          # same seq: replayed, not re-run
     assert P.decode(device.handle(P.encode(2, "HOME")))[1][:2] == ["ERR", "04"]   # new seq: busy

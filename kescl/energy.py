@@ -6,7 +6,8 @@ integrated over the half vector h instead of wo (d wo = 4 (wi.h) d h): the
 lobe is a function of h, so Gauss-Legendre segments that follow the KES nodes
 and cusps (kescl.models.kes.hemisphere_rule) resolve it however narrow it is.
 Only the horizon cut (wo.z = 0) is not followed; for kes-microfacet the
-integrand vanishes there (V-cavity masking), for the paper form the error is
+integrand vanishes there (its masking, Smith or V-cavity, goes as cos theta_o),
+for the paper form the error is
 ~1e-3 of the albedo. Works for any object with ``reference(wi, wo)``.
 """
 

@@ -16,7 +16,9 @@ def parameter_rows(model) -> list[tuple[str, str, str]]:
     rows = []
     for p in model.schema:
         v = model.params[p.name]
-        if p.size == 0:
+        if p.choices:
+            text = v
+        elif p.size == 0:
             v = np.asarray(v)
             text = f"{len(v)} nodes, {v.min():.4g} .. {v.max():.4g}"
         elif p.size == 3:

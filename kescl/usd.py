@@ -433,7 +433,9 @@ def _model_inputs(shader, model: Model) -> None:
         v = model.params[p.name]
         name = f"param:{p.name}"
         # double precision: a renderer plugin rebuilds the model from these exactly
-        if p.size == 1:
+        if p.choices:
+            _set(shader, name, Sdf.ValueTypeNames.Token, v)
+        elif p.size == 1:
             _set(shader, name, Sdf.ValueTypeNames.Double, float(v))
         elif p.size == 3:
             _set(shader, name, Sdf.ValueTypeNames.Color3d, tuple(float(x) for x in v))

@@ -39,6 +39,8 @@ def _param_schema(p: Param) -> dict:
     """A parameter's JSON type (its bounds are checked by the model, which names them)."""
     from kescl.schema import NUMBER, numbers
 
+    if p.choices:
+        return {"enum": list(p.choices)}
     if p.size == 1:
         return NUMBER
     if p.size == 3:

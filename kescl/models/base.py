@@ -19,7 +19,8 @@ from kescl.errors import KesclError
 
 @dataclass(frozen=True)
 class Param:
-    """One named parameter: ``size`` 1 (scalar), 3 (RGB) or 0 (a variable-length curve)."""
+    """One named parameter: ``size`` 1 (scalar), 3 (RGB) or 0 (a variable-length curve);
+    or a choice among names (:meth:`choice`: ``choices`` set, no bounds, never a free coordinate)."""
 
     name: str
     size: int
@@ -28,6 +29,11 @@ class Param:
     default: Any
     doc: str
     fit: bool = True  # a free parameter of the generic (free-mode) fitter
+    choices: tuple[str, ...] = ()
+
+    @classmethod
+    def choice(cls, name: str, choices: tuple[str, ...], default: str, doc: str) -> "Param":
+        return cls(name, 1, math.nan, math.nan, default, doc, fit=False, choices=tuple(choices))
 
 
 class Model:
@@ -61,6 +67,11 @@ class Model:
 
     def _check_param(self, p: Param, value):
         where = f"{self.source}: parameter '{p.name}' of model '{self.name}'"
+        if p.choices:
+            if value not in p.choices:
+                raise KesclError(f"{where} must be one of {', '.join(repr(c) for c in p.choices)}, "
+                                 f"got {value!r}.")
+            return value
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):

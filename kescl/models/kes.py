@@ -72,8 +72,11 @@ Forms:
 * ``kes-microfacet``: the KES distribution as a normalised microfacet NDF,
   D(h) = rho(theta_h, phi_h) / Z with Z = integral of rho cos theta_h over the
   hemisphere (by :func:`hemisphere_rule`, which follows the nodes and cusps),
-  V-cavity masking G = min(1, 2 h_z cos theta_i / (wi.h), 2 h_z cos theta_o /
-  (wo.h)) and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
+  masking G by the ``masking`` choice: ``smith`` (default), height-correlated
+  G = 1 / (1 + Lambda_i + Lambda_o) from D's own projected area, Lambda = B / cos theta
+  with B the back-facing projected area (:func:`backfacing_area`, a table read
+  bilinearly); or ``v-cavity``, G = min(1, 2 h_z cos theta_i / (wi.h), 2 h_z cos theta_o /
+  (wo.h)); and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
   cos theta_d = |wi + wo| / 2 (symmetric, so reciprocal bit for bit), the
   denominator floored at DEN_FLOOR (pairs within ~1e-5 degrees of the horizon)
   so f stays finite. With rho_d + rho_s <= 1 its directional albedo is <= 1.
@@ -98,6 +101,9 @@ NODE0 = 16  # packed layout: header slots, then N_TABLES tables of one value per
 N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of the leaf contrast
 BLEND_FRACTION = 0.99  # the mirror blend ends at this fraction of the first node
 GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
+MASKING = ("smith", "v-cavity")  # kes-microfacet's masking choices, the default first
+MASK_NT = 46  # Smith table: the direction's cos(theta) at 1, 44/45, ..., 0 (dense toward grazing)
+MASK_NP = 24  # ... times phi at 0, 7.5, ..., 172.5 degrees (D is pi-periodic), plus a wrap column
 
 
 def _kes_schema(extra: tuple[Param, ...] = ()) -> tuple[Param, ...]:
@@ -339,6 +345,55 @@ def normalisation(params: dict) -> float:
     return _normalisation(_distribution_key(params))
 
 
+@lru_cache(maxsize=256)
+def _backfacing_table(key: tuple) -> np.ndarray:
+    # Like Z, once per distribution (it depends on nothing else), by the same rule over the full
+    # turn of psi (max(-w.m, 0) is not pi-periodic), with D normalised by the cached Z.
+    params = {n: (np.frombuffer(v) if isinstance(v, bytes) else v) for n, v in key}
+    cv = KesCurves(params)
+    T, P, W = hemisphere_rule(cv, 2.0 * math.pi)
+    st = np.sin(T)
+    m = np.stack(np.broadcast_arrays(st * np.cos(P), st * np.sin(P), np.cos(T)), -1).reshape(-1, 3)
+    d_omega = (cv.rho_at(T, st * np.cos(P), st * np.sin(P)) * W).ravel() / _normalisation(key)
+    th = np.arccos(np.linspace(1.0, 0.0, MASK_NT))[:, None]
+    ph = (np.arange(MASK_NP) * (math.pi / MASK_NP))[None, :]
+    w = np.stack(np.broadcast_arrays(np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)),
+                 -1).reshape(-1, 3)
+    out = np.concatenate([np.maximum(-(chunk @ m.T), 0.0) @ d_omega for chunk in np.array_split(w, 32)])
+    out = out.reshape(MASK_NT, MASK_NP)
+    out[0] = 0.0  # the normal sees no back-facing facet
+    return np.concatenate([out, out[:, :1]], axis=1)  # wrap column: phi = pi is phi = 0
+
+
+def backfacing_area(params: dict) -> np.ndarray:
+    """(MASK_NT, MASK_NP + 1) B(theta, phi) = integral of max(-w.m, 0) D(m) dm over the hemisphere.
+
+    The projected area of the NDF toward w is A = cos(theta) + B (the mean
+    normal of a two-fold symmetric D is the z axis), so the Smith
+    Lambda = A / cos(theta) - 1 = B / cos(theta) >= 0, 0 wherever no facet
+    faces away from w. Tabulated on a regular (cos theta, phi) grid, phi in
+    [0, pi] (the last column repeats the first): regular in cos theta puts
+    the nodes 1.3 degrees apart at grazing, where B varies fastest, and 12
+    near the normal, where B is flat (even in theta). Read with
+    :func:`bilinear_backfacing`.
+    """
+    return _backfacing_table(_distribution_key(params))
+
+
+def bilinear_backfacing(table: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """B at unit directions w (N, 3), bilinear in (cos theta, phi mod pi): continuous everywhere
+    (row 0 is constant, the wrap column closes phi), the kernels' kes_backfacing."""
+    phi = np.mod(np.arctan2(w[:, 1], w[:, 0]), math.pi)
+    u = np.clip((1.0 - np.clip(w[:, 2], 0.0, 1.0)) * (MASK_NT - 1), 0.0, MASK_NT - 1)
+    v = np.clip(phi * (MASK_NP / math.pi), 0.0, MASK_NP)
+    i = np.minimum(u.astype(np.int64), MASK_NT - 2)
+    j = np.minimum(v.astype(np.int64), MASK_NP - 1)
+    t, s = u - i, v - j
+    row0 = table[i, j] + s * (table[i, j + 1] - table[i, j])
+    row1 = table[i + 1, j] + s * (table[i + 1, j + 1] - table[i + 1, j])
+    return row0 + t * (row1 - row0)
+
+
 class _KesBase(Model):
     kernel_headers = ("kes_dist.h",)
     # Fitter capabilities (see Model): the curves come from the specular plane (seed mode).
@@ -431,8 +486,11 @@ class KesModel(_KesBase):
 class KesMicrofacet(_KesBase):
     name = "kes-microfacet"
     kernel_file = "kes_microfacet.cl"
-    summary = "the KES distribution as a normalised microfacet NDF (V-cavity masking, Fresnel)"
-    schema = _kes_schema((Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index (Fresnel)"),))
+    summary = "the KES distribution as a normalised microfacet NDF (Smith or V-cavity masking, Fresnel)"
+    schema = _kes_schema((Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index (Fresnel)"),
+                          Param.choice("masking", MASKING, MASKING[0],
+                                       "shadowing-masking: smith (height-correlated, from D's own "
+                                       "projected area) or v-cavity")))
     fresnel_params = ("eta",)
     energy_budget = ("specular", "diffuse", 1.0)
     curves_normalised = True
@@ -448,8 +506,24 @@ class KesMicrofacet(_KesBase):
     def z(self) -> float:
         return normalisation(self.params)
 
+    @property
+    def smith(self) -> bool:
+        return self.params["masking"] == "smith"
+
+    @cached_property
+    def backfacing(self) -> np.ndarray:
+        """The Smith table B(theta, phi) (zeros for V-cavity masking, which reads none)."""
+        return backfacing_area(self.params) if self.smith else np.zeros((MASK_NT, MASK_NP + 1))
+
+    @property
+    def kernel_defines(self) -> tuple[str, ...]:
+        # the masking not chosen is left out of a specialised program
+        return (*super().kernel_defines, "KES_NO_VCAVITY" if self.smith else "KES_NO_SMITH")
+
     def pack(self) -> np.ndarray:
-        return self._pack(self.z, self.params["eta"], DEN_FLOOR)
+        p = self._pack(self.z, self.params["eta"], DEN_FLOOR)
+        p[14] = 1.0 if self.smith else 0.0
+        return np.concatenate([p, self.backfacing.ravel()])  # after the curve tables
 
     def reference(self, wi, wo):
         p = self.params
@@ -460,9 +534,17 @@ class KesMicrofacet(_KesBase):
         D = self._rho(h) / self.z
         # cos theta_d = |wi + wo| / 2 = ((wi + wo) . h) / 2: symmetric in wi, wo
         cd = np.clip(0.5 * np.sum((wi + wo) * h, axis=1), 1e-300, 1.0)
-        # G / (4 ci co) with G = min(1, 2 h_z min(ci, co) / cd), written without
-        # dividing by a cosine: 1 / max(4 ci co, 2 cd max(ci, co) / h_z).
-        den = np.maximum(4.0 * ci * co, 2.0 * cd * np.maximum(ci, co) / np.maximum(h[:, 2], 1e-300))
+        if self.smith:
+            # height-correlated G = 1 / (1 + Lambda_i + Lambda_o), Lambda = B / cos theta:
+            # G / (4 ci co) = 1 / (4 (ci co + (B_i co + B_o ci))), no division by a cosine,
+            # and the sum in brackets is symmetric bit for bit.
+            bi = bilinear_backfacing(self.backfacing, wi)
+            bo = bilinear_backfacing(self.backfacing, wo)
+            den = 4.0 * (ci * co + (bi * co + bo * ci))
+        else:
+            # G / (4 ci co) with G = min(1, 2 h_z min(ci, co) / cd), written without
+            # dividing by a cosine: 1 / max(4 ci co, 2 cd max(ci, co) / h_z).
+            den = np.maximum(4.0 * ci * co, 2.0 * cd * np.maximum(ci, co) / np.maximum(h[:, 2], 1e-300))
         F = fresnel_dielectric(cd, p["eta"])
         spec = np.where(up, F * D / np.maximum(den, DEN_FLOOR), 0.0)
         diff = np.where(up, INV_PI, 0.0)

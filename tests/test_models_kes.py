@@ -10,7 +10,7 @@ from kescl import geometry as geo
 from kescl.cl.evaluate import evaluate
 from kescl.errors import KesclError
 from kescl.models import model_from_dict
-from kescl.models.kes import CURVE_NAMES
+from kescl.models.kes import CURVE_NAMES, MASKING, bilinear_backfacing
 from kescl.presets import example_model
 
 from models_common import (adversarial_pairs, directional_albedo, kernel_and_reference, rel_err,
@@ -24,6 +24,16 @@ def asymmetric_curves():
     lobe = lambda a, s: 0.02 + a * np.exp(-(th / s) ** 2)
     return {"theta_h_step_deg": 3.0, "rho_0": lobe(1.5, 22), "rho_45": lobe(3.0, 12),
             "rho_90": lobe(5.0, 9), "rho_135": lobe(2.0, 15)}
+
+
+FORMS = ["kes", "kes-microfacet", "kes-microfacet/v-cavity"]
+
+
+def form(label):
+    """The example model of a form; 'kes-microfacet/v-cavity' with the other masking."""
+    name, _, masking = label.partition("/")
+    model = example_model(name)
+    return model.with_params(masking=masking) if masking else model
 
 
 def specular_plane_pairs(psi_deg, theta_h_deg):
@@ -55,10 +65,10 @@ def test_kes_at_theta_h_zero_uses_the_orientation_average():
     np.testing.assert_allclose(evaluate(model, wi, wo)[0, 0], 1.0 / inv.mean(), rtol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["kes", "kes-microfacet"])
+@pytest.mark.parametrize("name", FORMS)
 @pytest.mark.parametrize("correction", [None, (4.0, 0.9, 50.0), (-0.5, 2.0, 1.0)])
 def test_kernel_matches_reference(name, correction, dir_pairs):
-    model = example_model(name)
+    model = form(name)
     if correction:
         a, b, c = correction
         model = model.with_params(correction_a=a, correction_b=b, correction_c=c)
@@ -75,15 +85,15 @@ def test_kernel_matches_reference(name, correction, dir_pairs):
     assert rel_err(k32[ok], ref[ok]) < bound
 
 
-@pytest.mark.parametrize("name", ["kes", "kes-microfacet"])
+@pytest.mark.parametrize("name", FORMS)
 def test_float32_tabulation_matches_reference(name, rng):
     """The table path gets the exact half vector, so the 1e-5 bound holds on every cell."""
-    assert table_rel_err(example_model(name), rng) < 1e-5
+    assert table_rel_err(form(name), rng) < 1e-5
 
 
-@pytest.mark.parametrize("name", ["kes", "kes-microfacet"])
+@pytest.mark.parametrize("name", FORMS)
 def test_adversarial_directions_are_finite_and_zero_below_horizon(name):
-    model = example_model(name).with_params(correction_a=4.0, correction_b=0.9, correction_c=50.0)
+    model = form(name).with_params(correction_a=4.0, correction_b=0.9, correction_c=50.0)
     wi, wo = adversarial_pairs()
     k64, k32, ref = kernel_and_reference(model, wi, wo)
     for f in (k64, k32, ref):
@@ -94,9 +104,9 @@ def test_adversarial_directions_are_finite_and_zero_below_horizon(name):
     np.testing.assert_allclose(k64, ref, rtol=1e-9, atol=1e-300)
 
 
-@pytest.mark.parametrize("name", ["kes", "kes-microfacet"])
+@pytest.mark.parametrize("name", FORMS)
 def test_reciprocity(name, dir_pairs):
-    model = example_model(name).with_params(correction_a=1.0)
+    model = form(name).with_params(correction_a=1.0)
     wi, wo = dir_pairs
     np.testing.assert_allclose(model.reference(wi, wo), model.reference(wo, wi), rtol=1e-12)
     np.testing.assert_allclose(evaluate(model, wi, wo), evaluate(model, wo, wi), rtol=1e-12)
@@ -116,7 +126,8 @@ def test_microfacet_ndf_is_normalised():
 
 def masking_furnace(model, theta_i, phi_i, n_theta=512, n_phi=1024):
     """Integral of D(h) G(wi, wo) / (4 cos i cos o) cos o over wo: the microfacet part of the
-    albedo without Fresnel, which a normalised NDF with valid masking keeps <= 1."""
+    albedo without Fresnel, which a normalised NDF with valid masking keeps <= 1 (the model's
+    masking: V-cavity, or Smith from the model's table)."""
     to = (np.arange(n_theta) + 0.5) * (0.5 * np.pi / n_theta)
     po = (np.arange(n_phi) + 0.5) * (2 * np.pi / n_phi)
     T, P = np.meshgrid(to, po, indexing="ij")
@@ -126,29 +137,66 @@ def masking_furnace(model, theta_i, phi_i, n_theta=512, n_phi=1024):
     h /= np.linalg.norm(h, axis=1, keepdims=True)
     D = model._rho(h) / model.z
     cd = np.sum(wi * h, axis=1)
-    G = np.minimum(1.0, 2 * h[:, 2] * np.minimum(wi[:, 2], wo[:, 2]) / cd)
+    if model.params["masking"] == "smith":
+        bi, bo = bilinear_backfacing(model.backfacing, wi), bilinear_backfacing(model.backfacing, wo)
+        G = 1.0 / (1.0 + bi / wi[:, 2] + bo / wo[:, 2])
+    else:
+        G = np.minimum(1.0, 2 * h[:, 2] * np.minimum(wi[:, 2], wo[:, 2]) / cd)
     w = (np.cos(T) * np.sin(T)).ravel() * (0.5 * np.pi / n_theta) * (2 * np.pi / n_phi)
     return float(np.sum(D * G / (4 * wi[:, 2] * wo[:, 2]) * w))  # w holds cos(theta_o)
 
 
+@pytest.mark.parametrize("masking", MASKING)
 @pytest.mark.parametrize("theta_i_deg", [0, 30, 60, 80, 89])
 @pytest.mark.parametrize("phi_i_deg", [0, 45, 90])
-def test_microfacet_albedo_at_most_one(theta_i_deg, phi_i_deg):
-    model = example_model("kes-microfacet").with_params(diffuse=0.0, specular=1.0)
+def test_microfacet_albedo_at_most_one(theta_i_deg, phi_i_deg, masking):
+    model = example_model("kes-microfacet").with_params(diffuse=0.0, specular=1.0, masking=masking)
     ti, pi_ = np.radians(theta_i_deg), np.radians(phi_i_deg)
     # the wo-space midpoint rule converges slowly at grazing incidence (89 deg: 1.005 at
     # 512 x 1024, 0.993 at 1024 x 2048, 0.991 by the half-vector rule of kescl.energy)
     fine = theta_i_deg >= 80
     furnace = masking_furnace(model, ti, pi_, *((1024, 2048) if fine else (512, 1024)))
     assert furnace <= 1.0 + 3e-3  # quadrature error at grazing incidence
-    # little is lost: only what reflects below the horizon or is masked
-    assert furnace > 0.9
+    # little is lost: only what reflects below the horizon or is masked (Smith masks more
+    # at grazing: 0.885 at 80 degrees on the satin)
+    assert furnace > (0.9 if masking == "v-cavity" or theta_i_deg < 80 else 0.8)
     albedo = directional_albedo(model, ti, pi_)
     assert np.all(albedo <= furnace) and np.all(albedo > 0.02)
     # with the diffuse term: rho_d + rho_s <= 1 keeps the total <= 1
-    full = directional_albedo(example_model("kes-microfacet").with_params(diffuse=0.4, specular=0.6),
-                              ti, pi_)
+    full = directional_albedo(model.with_params(diffuse=0.4, specular=0.6), ti, pi_)
     assert np.all(full <= 1.0)
+
+
+def test_smith_masks_more_than_v_cavity_at_grazing_and_the_same_near_the_normal():
+    """Smith is the default; at grazing it hides facets that V-cavity leaves lit (the satin's
+    maximum albedo 0.48 against 0.61), near normal incidence the two nearly agree."""
+    smith = example_model("kes-microfacet")
+    assert smith.params["masking"] == "smith"
+    vcav = smith.with_params(masking="v-cavity")
+    grazing = geo.sph_to_vec(np.radians(85.0), 0.3)[None, :]
+    out = geo.sph_to_vec(np.radians(80.0), 0.3 + np.pi)[None, :]
+    assert smith.reference(grazing, out)[0, 0] < 0.9 * vcav.reference(grazing, out)[0, 0]
+    normal, near = geo.sph_to_vec(0.1, 0.0)[None, :], geo.sph_to_vec(0.12, np.pi)[None, :]
+    assert smith.reference(normal, near)[0, 0] == pytest.approx(vcav.reference(normal, near)[0, 0],
+                                                                 rel=1e-3)
+    # a V-cavity model has no table to compute, and its packed table is all zeros
+    assert not vcav.pack()[-len(vcav.backfacing.ravel()):].any()
+
+
+def test_masking_is_a_choice_refused_in_one_sentence():
+    params = example_model("kes-microfacet").to_dict()["params"]
+    for bad in ("ggx", 1.0, None):
+        # a model file: the JSON schema's enum
+        with pytest.raises(KesclError, match='masking\': must be one of "smith", "v-cavity"'):
+            model_from_dict({"model": "kes-microfacet", "params": {**params, "masking": bad}})
+        # a model built in Python: the schema's own check
+        with pytest.raises(KesclError, match="'masking' of model 'kes-microfacet' must be one of "
+                                             "'smith', 'v-cavity', got"):
+            type(example_model("kes-microfacet"))({**params, "masking": bad})
+    model = model_from_dict({"model": "kes-microfacet", "params": {**params, "masking": "v-cavity"}})
+    assert model.to_dict()["params"]["masking"] == "v-cavity"
+    from kescl.info import parameter_rows
+    assert ("masking", "v-cavity") == parameter_rows(model)[-1][:2]
 
 
 def test_microfacet_refuses_energy_gain():

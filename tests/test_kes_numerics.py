@@ -21,7 +21,7 @@ from kescl import geometry as geo
 from kescl.cl.evaluate import evaluate
 from kescl.energy import directional_albedo, energy
 from kescl.models import model_from_dict
-from kescl.models.kes import CURVE_NAMES, KesCurves
+from kescl.models.kes import CURVE_NAMES, MASKING, KesCurves, bilinear_backfacing
 from kescl.presets import example_model
 
 FLOAT64_REL = 1e-12
@@ -59,6 +59,7 @@ def kes_params(draw, name):
         p["diffuse"] = d.tolist()
         p["specular"] = ((1.0 - d) * draw(st.floats(0.0, 1.0))).tolist()
         p["eta"] = draw(st.one_of(st.sampled_from([1.01, 3.0]), st.floats(1.01, 3.0)))
+        p["masking"] = draw(st.sampled_from(MASKING))
     return p
 
 
@@ -385,10 +386,73 @@ def test_normalisation_matches_adaptive_quadrature_slow(which):
     assert model.z == pytest.approx(scipy_normalisation(model.curves), rel=Z_REL)
 
 
-def test_microfacet_albedo_of_a_peaked_node_is_at_most_one():
+# --- the Smith table against an adaptive reference ---------------------------------------------
+
+def scipy_backfacing(model, theta, phi):
+    """B(w) = integral of max(-w.m, 0) D(m) dm by nested scipy.integrate.quad (adaptive): in psi
+    over the back-facing arc only (its ends are the kink), split at the octants; in theta_h at
+    the model's breaks and where the arc appears (theta_h = 90 deg - theta)."""
+    from scipy import integrate
+
+    cv, ct, stt = model.curves, math.cos(theta), math.sin(theta)
+
+    def over_psi(tm):
+        sm, cm = math.sin(tm), math.cos(tm)
+        c = -ct * cm / max(stt * sm, 1e-300)  # back-facing where cos(psi - phi) < c
+        if c <= -1.0:
+            return 0.0
+        f = lambda ps: (-(stt * sm * math.cos(ps - phi) + ct * cm)
+                        * float(cv.rho_at(np.array([tm]), np.array([sm * math.cos(ps)]),
+                                          np.array([sm * math.sin(ps)]))[0]))
+        a, b = phi + math.acos(c), phi + 2 * math.pi - math.acos(c)
+        cuts = [a, *(k * math.pi / 4 for k in range(-8, 17) if a < k * math.pi / 4 < b), b]
+        return sm * sum(integrate.quad(f, u, v, limit=200, epsabs=0, epsrel=1e-10)[0]
+                        for u, v in zip(cuts[:-1], cuts[1:]))
+
+    br = np.unique(np.clip([*cv.theta_breaks(), 0.5 * math.pi - theta], 0.0, 0.5 * math.pi))
+    return sum(integrate.quad(over_psi, a, b, limit=100, epsabs=0, epsrel=1e-10)[0]
+               for a, b in zip(br[:-1], br[1:])) / model.z
+
+
+G1_REL = 3e-3  # the stated bound of the Smith table's G1 = cos(theta) / (cos(theta) + B) (formats/model.md)
+OFF_NODE = ((37.0, 20.0), (71.0, 100.0), (85.0, 50.0), (88.0, 0.0), (89.0, 3.0))  # (theta, phi) degrees
+
+
+def broad_params():
+    """A broad, biased distribution (15-degree nodes): much back-facing area away from grazing."""
+    return {"theta_h_step_deg": 15.0, "rho_0": [1, 0.8, 0.5, 0.3, 0.2, 0.1, 0.05],
+            "rho_45": [1, 0.7, 0.4, 0.2, 0.1, 0.05, 0.02], "rho_90": [1, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01],
+            "rho_135": [1, 0.6, 0.3, 0.15, 0.08, 0.04, 0.02]}
+
+
+def check_smith_table(model, directions=OFF_NODE):
+    for th, ph in directions:
+        t, p = math.radians(th), math.radians(ph)
+        want = scipy_backfacing(model, t, p)
+        w = np.array([[math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)]])
+        got = float(bilinear_backfacing(model.backfacing, w)[0])
+        assert abs(got - want) / (math.cos(t) + want) <= G1_REL, (th, ph, got, want)
+    # at a node (theta = 90 deg, phi = 45 deg) only the quadrature is left
+    node = float(model.backfacing[-1, 6])
+    assert node == pytest.approx(scipy_backfacing(model, 0.5 * math.pi, math.pi / 4), rel=1e-7)
+
+
+def test_smith_table_matches_adaptive_quadrature():
+    check_smith_table(model_from_dict({"model": "kes-microfacet", "params": broad_params()}),
+                      OFF_NODE[1::2])
+
+
+@pytest.mark.slow
+def test_smith_table_matches_adaptive_quadrature_slow():
+    check_smith_table(model_from_dict({"model": "kes-microfacet", "params": broad_params()}))
+    check_smith_table(example_model("kes-microfacet"))
+
+
+@pytest.mark.parametrize("masking", MASKING)
+def test_microfacet_albedo_of_a_peaked_node_is_at_most_one(masking):
     """The case that once gave albedo 1.22 at normal incidence and 3.7 at 89.5 degrees."""
     p = {"theta_h_step_deg": 3.0, **{n: [1e-8, 1e4, 1e-8] for n in CURVE_NAMES}, "eta": 3.0,
-         "diffuse": 0.0, "specular": 1.0}
+         "diffuse": 0.0, "specular": 1.0, "masking": masking}
     model = model_from_dict({"model": "kes-microfacet", "params": p})
     for t in (0.0, 30.0, 60.0, 80.0, 89.5):
         a = directional_albedo(model, geo.sph_to_vec(np.radians(t), 0.0))

@@ -65,6 +65,14 @@ def test_tabulate_kernel_vectorises(name, correction_a, tmp_path):
                       "show_progress=False)\n", tmp_path)
 
 
+def test_v_cavity_table_kernel_vectorises(tmp_path):
+    """The presets' kes-microfacet uses Smith masking; the V-cavity program must vectorise too."""
+    assert_vectorises("from kescl.presets import example_model\n"
+                      "from kescl.tabulate import tabulate_iso\n"
+                      "tabulate_iso(example_model('kes-microfacet').with_params(masking='v-cavity'), 1, "
+                      "shape=(8, 8, 16), show_progress=False)\n", tmp_path)
+
+
 def test_anisotropic_table_kernel_vectorises(tmp_path):
     remarks = assert_vectorises("from kescl.presets import example_model\n"
                                 "from kescl.tabulate_aniso import tabulate_aniso\n"

@@ -355,6 +355,10 @@ def _backfacing_table(key: tuple) -> np.ndarray:
     st = np.sin(T)
     m = np.stack(np.broadcast_arrays(st * np.cos(P), st * np.sin(P), np.cos(T)), -1).reshape(-1, 3)
     d_omega = (cv.rho_at(T, st * np.cos(P), st * np.sin(P)) * W).ravel() / _normalisation(key)
+    # points that together hold under 1e-14 of D's mass cannot matter (B <= that mass); a
+    # narrow lobe leaves most of the rule's points out, which is most of the cost
+    keep = d_omega > 1e-14 * d_omega.sum() / d_omega.size
+    m, d_omega = m[keep], d_omega[keep]
     th = np.arccos(np.linspace(1.0, 0.0, MASK_NT))[:, None]
     ph = (np.arange(MASK_NP) * (math.pi / MASK_NP))[None, :]
     w = np.stack(np.broadcast_arrays(np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)),

@@ -62,6 +62,12 @@ def model_tables() -> dict[str, list[dict]]:
             current.append({"name": m.group(1), "kind": m.group(2).strip(), "lo": float(m.group(3)),
                             "hi": float(m.group(4)),
                             "default": None if default == "—" else json.loads(default)})
+            continue
+        m = re.match(r"\| `(\w+)` \| one of ([^|]+) \| — \| ([^|]+) \|", line)  # a choice parameter
+        if m and current is not None:
+            current.append({"name": m.group(1), "kind": "choice",
+                            "choices": re.findall(r'`"([^"]+)"`', m.group(2)),
+                            "default": json.loads(m.group(3).strip())})
     return models
 
 
@@ -123,6 +129,17 @@ def model_cases() -> list[Case]:
                 text = json.dumps(base).replace(json.dumps(p["name"]) + ": " + json.dumps(v),
                                                 json.dumps(p["name"]) + ": " + literal, 1)
                 case(f"{name} {p['name']} {literal}", text)
+    for p in tables["kes-microfacet"]:
+        if p["kind"] == "choice":  # every choice is valid; anything else is refused
+            base = valid_model("kes-microfacet", tables["kes-microfacet"])
+            for choice in p["choices"]:
+                case(f"kes-microfacet {p['name']} {choice}",
+                     {**base, "params": {**base["params"], p["name"]: choice}}, valid=True,
+                     commands=MODEL_COMMANDS[:2])
+            for what, value in {"unknown": "other", "as number": 1, "as list": p["choices"],
+                                "as null": None, "in capitals": p["choices"][0].upper()}.items():
+                case(f"kes-microfacet {p['name']} {what}",
+                     {**base, "params": {**base["params"], p["name"]: value}})
     base = valid_model("ggx-aniso", tables["ggx-aniso"])
     for what, change in {
         "model as list": {"model": ["ggx-aniso"]}, "model as number": {"model": 5},

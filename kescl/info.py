@@ -14,7 +14,7 @@ from kescl.errors import KesclError
 def parameter_rows(model) -> list[tuple[str, str, str]]:
     """(name, value as text, meaning) of each parameter: the table `kescl info` and the report show."""
     rows = []
-    for p in model.schema:
+    for p in model.parameters():
         v = model.params[p.name]
         if p.choices:
             text = v

@@ -429,7 +429,7 @@ def _relative(path: Path, layer_dir: Path) -> str:
 def _model_inputs(shader, model: Model) -> None:
     from pxr import Sdf
 
-    for p in model.schema:
+    for p in model.parameters():
         v = model.params[p.name]
         name = f"param:{p.name}"
         # double precision: a renderer plugin rebuilds the model from these exactly

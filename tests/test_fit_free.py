@@ -266,5 +266,7 @@ def test_decoded_points_are_always_inside_the_bounds(xs, per_channel):
     for p in cls.schema:
         v = np.asarray(model.params[p.name])
         assert np.all(v >= p.lo) and np.all(v <= p.hi) and np.all(np.isfinite(v))
-    np.testing.assert_allclose(space.decode(space.encode(model.params))["diffuse"], model.params["diffuse"],
+    # (the file's parameters: a choice at its default, such as masking, is not among them)
+    np.testing.assert_allclose(space.decode(space.encode(model.to_dict()["params"]))["diffuse"],
+                               model.params["diffuse"],
                                atol=1e-12)

@@ -12,5 +12,5 @@ def test_model_spec_lists_every_model_and_parameter():
     for name, cls in MODELS.items():
         assert f"### `{name}`" in text, name
         section = text.split(f"### `{name}`", 1)[1].split("### `", 1)[0]
-        for p in cls.schema:
+        for p in cls.parameters():
             assert f"`{p.name}`" in section, (name, p.name)

@@ -53,7 +53,7 @@ def model_schema() -> dict:
     """The JSON Schema of a model file (formats/model.md), built from the registry's parameter tables."""
     per_model = [{"if": {"properties": {"model": {"const": name}}},
                   "then": {"properties": {"params": {"properties": {p.name: _param_schema(p)
-                                                                    for p in cls.schema}}}}}
+                                                                    for p in cls.parameters()}}}}}
                  for name, cls in MODELS.items()]
     return {"type": "object", "required": ["model"],
             "properties": {"format": {"type": "string"}, "version": {"type": "integer"},

@@ -43,7 +43,8 @@ class Model:
     kernel_file: ClassVar[str]
     kernel_headers: ClassVar[tuple[str, ...]] = ()  # kernels/ files the kernel file needs first
     kernel_defines: tuple[str, ...] = ()  # per-instance specialisation (see cl.context.program_for)
-    schema: ClassVar[tuple[Param, ...]]
+    schema: ClassVar[tuple[Param, ...]]             # the numeric parameters (all the fitter sees)
+    choices: ClassVar[tuple[Param, ...]] = ()       # choice parameters (Param.choice)
     summary: ClassVar[str]
 
     def __init__(self, params: dict | None = None, *, source: str = "model"):
@@ -52,14 +53,19 @@ class Model:
 
     # --- parameters --------------------------------------------------------------
 
+    @classmethod
+    def parameters(cls) -> tuple[Param, ...]:
+        """Every parameter of a model file: the numeric schema, then the choices."""
+        return (*cls.schema, *cls.choices)
+
     def _validate(self, raw: dict) -> dict:
-        known = {p.name for p in self.schema}
+        known = {p.name for p in self.parameters()}
         unknown = sorted(set(raw) - known)
         if unknown:
             raise KesclError(f"{self.source}: unknown parameter(s) {', '.join(unknown)} for model "
                              f"'{self.name}'; known: {', '.join(sorted(known))}.")
         out = {}
-        for p in self.schema:
+        for p in self.parameters():
             value = raw.get(p.name, p.default)
             out[p.name] = self._check_param(p, value)
         self._check_joint(out)
@@ -99,9 +105,14 @@ class Model:
         return type(self)(merged, source=self.source)
 
     def to_dict(self) -> dict:
+        """The model file's dict. A choice at its default is left out: the files and fits made
+        before the choice existed read the same, and every listed parameter stays a number
+        unless a choice was made."""
         def plain(v):
             return v.tolist() if isinstance(v, np.ndarray) else v
-        return {"model": self.name, "params": {k: plain(v) for k, v in self.params.items()}}
+        defaults = {p.name: p.default for p in self.choices}
+        return {"model": self.name, "params": {k: plain(v) for k, v in self.params.items()
+                                               if k not in defaults or v != defaults[k]}}
 
     # --- evaluation --------------------------------------------------------------
 

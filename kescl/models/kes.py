@@ -72,11 +72,11 @@ Forms:
 * ``kes-microfacet``: the KES distribution as a normalised microfacet NDF,
   D(h) = rho(theta_h, phi_h) / Z with Z = integral of rho cos theta_h over the
   hemisphere (by :func:`hemisphere_rule`, which follows the nodes and cusps),
-  masking G by the ``masking`` choice: ``smith`` (default), height-correlated
+  masking G by the ``masking`` choice: ``smith``, height-correlated
   G = 1 / (1 + Lambda_i + Lambda_o) from D's own projected area, Lambda = B / cos theta
   with B the back-facing projected area (:func:`backfacing_area`, a table read
   bilinearly); or ``v-cavity``, G = min(1, 2 h_z cos theta_i / (wi.h), 2 h_z cos theta_o /
-  (wo.h)); and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
+  (wo.h)) (the default); and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
   cos theta_d = |wi + wo| / 2 (symmetric, so reciprocal bit for bit), the
   denominator floored at DEN_FLOOR (pairs within ~1e-5 degrees of the horizon)
   so f stays finite. With rho_d + rho_s <= 1 its directional albedo is <= 1.
@@ -101,7 +101,8 @@ NODE0 = 16  # packed layout: header slots, then N_TABLES tables of one value per
 N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of the leaf contrast
 BLEND_FRACTION = 0.99  # the mirror blend ends at this fraction of the first node
 GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
-MASKING = ("smith", "v-cavity")  # kes-microfacet's masking choices, the default first
+MASKING = ("smith", "v-cavity")  # kes-microfacet's masking choices
+DEFAULT_MASKING = "v-cavity"  # until the fitter reuses the Smith table (formats/model.md)
 MASK_NT = 46  # Smith table: the direction's cos(theta) at 1, 44/45, ..., 0 (dense toward grazing)
 MASK_NP = 24  # ... times phi at 0, 7.5, ..., 172.5 degrees (D is pi-periodic), plus a wrap column
 
@@ -491,10 +492,9 @@ class KesMicrofacet(_KesBase):
     name = "kes-microfacet"
     kernel_file = "kes_microfacet.cl"
     summary = "the KES distribution as a normalised microfacet NDF (Smith or V-cavity masking, Fresnel)"
-    schema = _kes_schema((Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index (Fresnel)"),
-                          Param.choice("masking", MASKING, MASKING[0],
-                                       "shadowing-masking: smith (height-correlated, from D's own "
-                                       "projected area) or v-cavity")))
+    schema = _kes_schema((Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index (Fresnel)"),))
+    choices = (Param.choice("masking", MASKING, DEFAULT_MASKING, "shadowing-masking: smith "
+                            "(height-correlated, from D's own projected area) or v-cavity"),)
     fresnel_params = ("eta",)
     energy_budget = ("specular", "diffuse", 1.0)
     curves_normalised = True

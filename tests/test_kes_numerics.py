@@ -422,7 +422,7 @@ def broad_params():
     """A broad, biased distribution (15-degree nodes): much back-facing area away from grazing."""
     return {"theta_h_step_deg": 15.0, "rho_0": [1, 0.8, 0.5, 0.3, 0.2, 0.1, 0.05],
             "rho_45": [1, 0.7, 0.4, 0.2, 0.1, 0.05, 0.02], "rho_90": [1, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01],
-            "rho_135": [1, 0.6, 0.3, 0.15, 0.08, 0.04, 0.02]}
+            "rho_135": [1, 0.6, 0.3, 0.15, 0.08, 0.04, 0.02], "masking": "smith"}
 
 
 def check_smith_table(model, directions=OFF_NODE):
@@ -445,7 +445,7 @@ def test_smith_table_matches_adaptive_quadrature():
 @pytest.mark.slow
 def test_smith_table_matches_adaptive_quadrature_slow():
     check_smith_table(model_from_dict({"model": "kes-microfacet", "params": broad_params()}))
-    check_smith_table(example_model("kes-microfacet"))
+    check_smith_table(example_model("kes-microfacet").with_params(masking="smith"))
 
 
 @pytest.mark.parametrize("masking", MASKING)

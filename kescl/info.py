@@ -14,9 +14,11 @@ from kescl.errors import KesclError
 def parameter_rows(model) -> list[tuple[str, str, str]]:
     """(name, value as text, meaning) of each parameter: the table `kescl info` and the report show."""
     rows = []
-    for p in model.schema:
+    for p in model.parameters():
         v = model.params[p.name]
-        if p.size == 0:
+        if p.choices:
+            text = v
+        elif p.size == 0:
             v = np.asarray(v)
             text = f"{len(v)} nodes, {v.min():.4g} .. {v.max():.4g}"
         elif p.size == 3:

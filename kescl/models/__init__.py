@@ -39,6 +39,8 @@ def _param_schema(p: Param) -> dict:
     """A parameter's JSON type (its bounds are checked by the model, which names them)."""
     from kescl.schema import NUMBER, numbers
 
+    if p.choices:
+        return {"enum": list(p.choices)}
     if p.size == 1:
         return NUMBER
     if p.size == 3:
@@ -51,7 +53,7 @@ def model_schema() -> dict:
     """The JSON Schema of a model file (formats/model.md), built from the registry's parameter tables."""
     per_model = [{"if": {"properties": {"model": {"const": name}}},
                   "then": {"properties": {"params": {"properties": {p.name: _param_schema(p)
-                                                                    for p in cls.schema}}}}}
+                                                                    for p in cls.parameters()}}}}}
                  for name, cls in MODELS.items()]
     return {"type": "object", "required": ["model"],
             "properties": {"format": {"type": "string"}, "version": {"type": "integer"},

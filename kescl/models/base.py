@@ -19,7 +19,8 @@ from kescl.errors import KesclError
 
 @dataclass(frozen=True)
 class Param:
-    """One named parameter: ``size`` 1 (scalar), 3 (RGB) or 0 (a variable-length curve)."""
+    """One named parameter: ``size`` 1 (scalar), 3 (RGB) or 0 (a variable-length curve);
+    or a choice among names (:meth:`choice`: ``choices`` set, no bounds, never a free coordinate)."""
 
     name: str
     size: int
@@ -28,6 +29,11 @@ class Param:
     default: Any
     doc: str
     fit: bool = True  # a free parameter of the generic (free-mode) fitter
+    choices: tuple[str, ...] = ()
+
+    @classmethod
+    def choice(cls, name: str, choices: tuple[str, ...], default: str, doc: str) -> "Param":
+        return cls(name, 1, math.nan, math.nan, default, doc, fit=False, choices=tuple(choices))
 
 
 class Model:
@@ -37,7 +43,8 @@ class Model:
     kernel_file: ClassVar[str]
     kernel_headers: ClassVar[tuple[str, ...]] = ()  # kernels/ files the kernel file needs first
     kernel_defines: tuple[str, ...] = ()  # per-instance specialisation (see cl.context.program_for)
-    schema: ClassVar[tuple[Param, ...]]
+    schema: ClassVar[tuple[Param, ...]]             # the numeric parameters (all the fitter sees)
+    choices: ClassVar[tuple[Param, ...]] = ()       # choice parameters (Param.choice)
     summary: ClassVar[str]
 
     def __init__(self, params: dict | None = None, *, source: str = "model"):
@@ -46,14 +53,19 @@ class Model:
 
     # --- parameters --------------------------------------------------------------
 
+    @classmethod
+    def parameters(cls) -> tuple[Param, ...]:
+        """Every parameter of a model file: the numeric schema, then the choices."""
+        return (*cls.schema, *cls.choices)
+
     def _validate(self, raw: dict) -> dict:
-        known = {p.name for p in self.schema}
+        known = {p.name for p in self.parameters()}
         unknown = sorted(set(raw) - known)
         if unknown:
             raise KesclError(f"{self.source}: unknown parameter(s) {', '.join(unknown)} for model "
                              f"'{self.name}'; known: {', '.join(sorted(known))}.")
         out = {}
-        for p in self.schema:
+        for p in self.parameters():
             value = raw.get(p.name, p.default)
             out[p.name] = self._check_param(p, value)
         self._check_joint(out)
@@ -61,6 +73,11 @@ class Model:
 
     def _check_param(self, p: Param, value):
         where = f"{self.source}: parameter '{p.name}' of model '{self.name}'"
+        if p.choices:
+            if value not in p.choices:
+                raise KesclError(f"{where} must be one of {', '.join(repr(c) for c in p.choices)}, "
+                                 f"got {value!r}.")
+            return value
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
@@ -88,9 +105,14 @@ class Model:
         return type(self)(merged, source=self.source)
 
     def to_dict(self) -> dict:
+        """The model file's dict. A choice at its default is left out: the files and fits made
+        before the choice existed read the same, and every listed parameter stays a number
+        unless a choice was made."""
         def plain(v):
             return v.tolist() if isinstance(v, np.ndarray) else v
-        return {"model": self.name, "params": {k: plain(v) for k, v in self.params.items()}}
+        defaults = {p.name: p.default for p in self.choices}
+        return {"model": self.name, "params": {k: plain(v) for k, v in self.params.items()
+                                               if k not in defaults or v != defaults[k]}}
 
     # --- evaluation --------------------------------------------------------------
 

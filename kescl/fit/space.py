@@ -125,7 +125,8 @@ class ParameterSpace:
 
     def encode(self, params: dict) -> np.ndarray:
         """The box point of a parameter dict (achromatic coordinates take the channel mean)."""
-        vals = {k: np.asarray(v, dtype=np.float64) for k, v in params.items()}
+        # a model's choices (e.g. masking) are not box coordinates: only numbers are encoded
+        vals = {k: np.asarray(v, dtype=np.float64) for k, v in params.items() if not isinstance(v, str)}
         if self.budget and self.budget[0] in self._names:
             name, other, total = self.budget
             room = np.maximum(total - vals[other], 1e-300)

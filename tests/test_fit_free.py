@@ -270,3 +270,17 @@ def test_decoded_points_are_always_inside_the_bounds(xs, per_channel):
     np.testing.assert_allclose(space.decode(space.encode(model.to_dict()["params"]))["diffuse"],
                                model.params["diffuse"],
                                atol=1e-12)
+
+
+def test_a_models_choice_survives_the_parameter_box():
+    """A choice parameter (kes-microfacet's masking) is carried through the box untouched:
+    encoding a smith-masked start used to fail converting 'smith' to a float."""
+    from kescl.fit.space import ParameterSpace
+    from kescl.presets import example_model
+
+    satin = example_model("kes-microfacet")
+    start = satin.with_params(masking="smith").params
+    space = ParameterSpace(type(satin), start, ["eta", "diffuse"], rgb_per_channel=False)
+    model = space.model(space.encode(start))
+    assert model.params["masking"] == "smith"
+    assert model.params["eta"] == pytest.approx(start["eta"])

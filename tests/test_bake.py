@@ -20,18 +20,22 @@ SMALL = {"bakeTables": "aniso", "bakeAnisoShape": "4,8,4,8"}  # fast tables for 
 
 @pytest.fixture
 def scene(tmp_path):
-    """The example scene, with its kescl materials set to small anisotropic tables."""
+    return small_scene(tmp_path)
+
+
+def small_scene(folder):
+    """The example scene copied into ``folder``, its kescl materials set to small anisotropic tables."""
     for f in ("scene.usda", "kes-satin.json", "kes-microfacet-satin.json", "kes-twill.json",
               "ggx-aniso.json", "ward-aniso.json"):
-        shutil.copy(EXAMPLES / f, tmp_path / f)
-    stage = Usd.Stage.Open(str(tmp_path / "scene.usda"))
+        shutil.copy(EXAMPLES / f, folder / f)
+    stage = Usd.Stage.Open(str(folder / "scene.usda"))
     for prim in stage.Traverse():
         shader = UsdShade.Shader(prim)
         if shader and shader.GetShaderId() == "kescl_fabric":
             for name, value in SMALL.items():
                 shader.GetPrim().CreateAttribute(f"inputs:{name}", pxr.Sdf.ValueTypeNames.String).Set(value)
     stage.Save()
-    return tmp_path / "scene.usda"
+    return folder / "scene.usda"
 
 
 def tables_in(folder: Path):

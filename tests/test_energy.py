@@ -4,7 +4,6 @@ paper form renderable and records itself (kescl/energy.py, formats/model.md "Ene
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -82,19 +81,10 @@ def test_export_usd_and_bake_warn(tmp_path):
     res = run("export-usd", EXAMPLES / "kes-satin.json", "-o", tmp_path / "m.usda", "--tables", "none")
     assert res.exit_code == 0, res.output
     assert sum("albedo reaches" in line for line in res.output.splitlines()) == 1
-    from test_bake import SMALL  # noqa: F401 (the small-table options)
-    pxr = pytest.importorskip("pxr")
-    from pxr import Usd, UsdShade
-    for f in ("scene.usda", "kes-satin.json", "kes-microfacet-satin.json", "kes-twill.json",
-              "ggx-aniso.json", "ward-aniso.json"):
-        shutil.copy(EXAMPLES / f, tmp_path / f)
-    stage = Usd.Stage.Open(str(tmp_path / "scene.usda"))
-    for prim in stage.Traverse():
-        shader = UsdShade.Shader(prim)
-        if shader and shader.GetShaderId() == "kescl_fabric":
-            for name, value in SMALL.items():
-                shader.GetPrim().CreateAttribute(f"inputs:{name}", pxr.Sdf.ValueTypeNames.String).Set(value)
-    stage.Save()
+    pytest.importorskip("pxr")
+    from test_bake import small_scene
+
+    small_scene(tmp_path)
     res = run("bake", tmp_path / "scene.usda")
     assert res.exit_code == 0, res.output
     warned = [line for line in res.output.splitlines() if "albedo reaches" in line]

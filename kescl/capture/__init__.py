@@ -1,4 +1,4 @@
-"""OGM capture: the wire protocol, the virtual OGM and fabric, plans, the capture driver, capture files.
+"""OGM capture: the wire protocol, the OGM client and the plan runner, the virtual OGM and fabric, plans, capture files.
 
 The names other parts of kescl use:
 
@@ -8,7 +8,7 @@ The names other parts of kescl use:
   :mod:`kescl.capture.plans` (``specular_plan``, ``full_plan``)
 """
 
-from kescl.capture.driver import capture_sim, run_capture
+from kescl.capture.runner import capture_sim, run_capture
 from kescl.capture.file import (Capture, describe_capture, export_csv, import_csv, read_capture,
                                 write_capture)
 

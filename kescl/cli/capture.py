@@ -77,7 +77,7 @@ def capture_cmd(port, plan, reduced, output, resume_name, timeout, retries, forc
       kescl capture --port /dev/ttyUSB0 --plan full -o satin-full.capture
       kescl capture --resume satin-full.capture
     """
-    from kescl.capture.driver import run_capture
+    from kescl.capture.runner import run_capture
     from kescl.errors import KesclError
 
     if resume_name:

@@ -12,8 +12,8 @@ from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.io.aniso import (HEADER_BYTES, aniso_size, lookup, moonray_indices, read_aniso,
                             write_aniso_table)
-from kescl.models import model_from_dict
-from kescl.presets import EXAMPLE_FILES, example_model
+from kescl.models import MODELS, model_from_dict
+from kescl.presets import example_model
 from models_common import write_aniso
 from kescl.tables import CENTRE, LOWER_EDGE, SAMPLINGS
 from kescl.tabulate_aniso import (MOONRAY_SHAPE, AnisoTable, aniso_bin_centers, cell_directions,
@@ -64,7 +64,7 @@ def test_file_bytes_follow_the_spec(tmp_path):
     assert_matches_reference(values, model, SHAPE)
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLE_FILES))
+@pytest.mark.parametrize("name", sorted(MODELS))
 def test_every_example_is_finite_positive_and_zero_below_the_horizon(name):
     table = tabulate_aniso(example_model(name), SHAPE)
     assert np.all(np.isfinite(table.rgb)) and np.all(table.rgb >= 0) and table.rgb.max() > 0

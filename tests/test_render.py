@@ -23,7 +23,7 @@ import pytest
 from kescl import geometry as geo
 from kescl import render as R
 from kescl.models import MODELS
-from kescl.presets import EXAMPLE_FILES, example_model
+from kescl.presets import example_model
 
 pytest.importorskip("pyopencl")
 
@@ -56,15 +56,15 @@ def check_against_reference(model, samples, lights, orientation=0.0, tint=None):
     assert np.all(np.abs(got32 - ref)[~big] <= PEAK_FLOOR * ref.max())
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLE_FILES))
+@pytest.mark.parametrize("name", sorted(MODELS))
 @pytest.mark.parametrize("shape", R.SHAPES)
 def test_kernel_radiance_is_reference_brdf_times_cosine_times_light(name, shape):
     _, samples, lights = scene_samples(shape)
     check_against_reference(example_model(name), samples, lights, orientation=0.4, tint=(0.3, 0.1, 0.05))
 
 
-def test_every_registered_model_has_an_example_rendered_above():
-    assert set(MODELS) <= set(EXAMPLE_FILES)
+def test_every_registered_model_has_an_example_of_its_own_rendered_above():
+    assert all(example_model(name).name == name for name in MODELS)
 
 
 def test_orthographic_swatch_shows_the_brdf_at_the_scene_angles():
@@ -510,7 +510,7 @@ def test_cli_render_png_exr_and_turntable(tmp_path):
 
     from kescl.presets import example_text
     model = tmp_path / "satin.json"
-    model.write_text(example_text(EXAMPLE_FILES["kes"]))
+    model.write_text(example_text(MODELS["kes"].example_file))
     runner = CliRunner()
     res = runner.invoke(main, ["render", str(model), "-o", str(tmp_path / "p.png"), "--width", "40",
                                "--height", "30", "--exr", str(tmp_path / "p.exr"), "--spp", "2",

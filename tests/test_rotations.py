@@ -6,7 +6,7 @@ import pytest
 from kescl import geometry as geo
 from kescl.bench.rotations import STRONG_LOBES, converged_reference, max_rel_err, strong_lobe
 from kescl.models import MODELS
-from kescl.presets import EXAMPLE_FILES, example_model
+from kescl.presets import example_model
 from kescl.tabulate import DEFAULT_AZIMUTHS, computed_cells, rotations_for, tabulate_iso
 
 REDUCED = (30, 30, 60)
@@ -26,7 +26,7 @@ def error_against_converged(model, shape):
     return max_rel_err(table.rgb[i, j, k], ref[i, j, k])
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLE_FILES))
+@pytest.mark.parametrize("name", sorted(MODELS))
 def test_every_example_within_bound_of_converged_average(name):
     assert error_against_converged(example_model(name), REDUCED) <= BOUND
 
@@ -64,7 +64,7 @@ def test_strongly_anisotropic_lobes_within_bound_full_grid(label):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(EXAMPLE_FILES))
+@pytest.mark.parametrize("name", sorted(MODELS))
 def test_every_example_within_bound_full_grid(name):
     assert error_against_converged(example_model(name), geo.MERL_SHAPE) <= BOUND
 
@@ -75,7 +75,7 @@ def test_rotation_count_is_in_kescl_info_and_the_exr_header(tmp_path):
     from kescl.presets import example_text
 
     path = tmp_path / "ward.json"
-    path.write_text(example_text(EXAMPLE_FILES["ward-aniso"]))
+    path.write_text(example_text(MODELS["ward-aniso"].example_file))
     n = rotations_for(example_model("ward-aniso"))
     assert f"isotropic table: {n} fabric rotations averaged (lobe width" in describe(path)
     table = tabulate_iso(example_model("ward-aniso"), shape=(6, 6, 12), show_progress=False)

@@ -6,8 +6,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kescl.models import model_from_dict
-from kescl.presets import EXAMPLE_FILES, example_model
+from kescl.models import MODELS, model_from_dict
+from kescl.presets import example_model
 from kescl.tabulate import computed_cells, tabulate_iso, tabulate_iso_reference
 
 from models_common import rel_err, table_rel_err
@@ -15,7 +15,7 @@ from models_common import rel_err, table_rel_err
 SMALL = (30, 30, 60)
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLE_FILES))
+@pytest.mark.parametrize("name", sorted(MODELS))
 def test_full_merl_table_of_every_example_is_finite_and_positive(name):
     model = example_model(name)
     table = tabulate_iso(model, 16, show_progress=False)
@@ -24,7 +24,7 @@ def test_full_merl_table_of_every_example_is_finite_and_positive(name):
     assert np.all(table.rgb[~table.valid] == 0)
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLE_FILES))
+@pytest.mark.parametrize("name", sorted(MODELS))
 def test_kernel_table_matches_reference(name, rng):
     assert table_rel_err(example_model(name), rng, SMALL, n_cells=1500) < 1e-5
 

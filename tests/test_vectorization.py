@@ -13,9 +13,9 @@ import sys
 
 import pytest
 
-from kescl.presets import EXAMPLE_FILES
+from kescl.models import MODELS
 
-VARIANTS = [(name, 0.0) for name in sorted(EXAMPLE_FILES)] + [("kes", 4.0), ("kes-microfacet", 4.0)]
+VARIANTS = [(name, 0.0) for name in sorted(MODELS)] + [("kes", 4.0), ("kes-microfacet", 4.0)]
 
 
 def assert_vectorises(script, tmp_path):

@@ -13,7 +13,6 @@ import os
 from pathlib import Path
 
 from kescl.errors import KesclError
-from kescl.fileio import resource_dir
 
 
 def _user_cache_dir() -> Path:
@@ -65,8 +64,11 @@ def device_supports_double() -> bool:
 
 
 def kernel_source(name: str) -> str:
-    """Text of a file in kernels/ (shipped in the wheel as the kescl.kernels package)."""
-    return resource_dir("kescl.kernels", "kernels").joinpath(name).read_text()
+    """Text of a file in kernels/ (shipped in the wheel as the kescl.kernels package), or
+    beside a model kept on KESCL_MODEL_PATH."""
+    from kescl.models import model_resource
+
+    return model_resource("kescl.kernels", "kernels", name).read_text()
 
 
 def program_for(model, double: bool, *, specialise: bool, extra: tuple[str, ...] = ()):

@@ -1,25 +1,98 @@
-"""The model registry and model files (spec: formats/model.md)."""
+"""The model registry and model files (spec: formats/model.md).
+
+The registry is found, not listed: every :class:`Model` subclass with a
+``name`` defined in a module of this package, then those in the ``*.py``
+files of each folder named by ``KESCL_MODEL_PATH`` (a model kept outside
+kescl: its module, kernel, example and spec section side by side; see
+docs/architecture.md, "Adding a model").
+"""
 
 from __future__ import annotations
 
 import functools
+import importlib
+import importlib.util
 import json
 import os
+import pkgutil
+from collections.abc import Mapping
 from pathlib import Path
 
 from kescl.errors import KesclError
 from kescl.fileio import atomic_write
 from kescl.models.base import Model, Param
-from kescl.models.ashikhmin import AshikhminShirley
-from kescl.models.ggx import GGXAniso
-from kescl.models.kes import KesMicrofacet, KesModel
-from kescl.models.ward import WardAniso
 
 MODEL_FORMAT = "kescl-model"
 MODEL_VERSION = 1
+MODEL_PATH_ENV = "KESCL_MODEL_PATH"
 
-MODELS: dict[str, type[Model]] = {m.name: m for m in (KesModel, KesMicrofacet, GGXAniso, WardAniso,
-                                                      AshikhminShirley)}
+
+def model_folders() -> tuple[Path, ...]:
+    """The folders of models kept outside kescl (``KESCL_MODEL_PATH``, separated by os.pathsep)."""
+    return tuple(Path(p) for p in os.environ.get(MODEL_PATH_ENV, "").split(os.pathsep) if p)
+
+
+def model_resource(package: str, top_level: str, filename: str):
+    """A shipped resource (kernels/, examples/) by file name, else the file of that name in a
+    folder on KESCL_MODEL_PATH: where a model kept outside kescl has its kernel and example."""
+    from kescl.fileio import resource_dir
+
+    for folder in (resource_dir(package, top_level), *model_folders()):
+        candidate = folder.joinpath(filename)
+        if candidate.is_file():
+            return candidate
+    raise KesclError(f"no file {filename} in kescl's {top_level}/"
+                     + (f" nor in {MODEL_PATH_ENV}" if model_folders() else "") + ".")
+
+
+def _classes_of(module) -> list[type[Model]]:
+    return [obj for obj in vars(module).values()
+            if isinstance(obj, type) and issubclass(obj, Model) and obj.__module__ == module.__name__
+            and "name" in vars(obj)]
+
+
+def _discover() -> dict[str, type[Model]]:
+    modules = [importlib.import_module(f"{__name__}.{info.name}")
+               for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name) if info.name != "base"]
+    for folder in model_folders():
+        for path in sorted(folder.glob("*.py")):
+            spec = importlib.util.spec_from_file_location(f"kescl_model_path.{path.stem}", path)
+            module = importlib.util.module_from_spec(spec)
+            try:
+                spec.loader.exec_module(module)
+            except Exception as exc:
+                raise KesclError(f"{path} (on {MODEL_PATH_ENV}): the model module does not load "
+                                 f"({type(exc).__name__}: {exc}).") from None
+            modules.append(module)
+    found: dict[str, type[Model]] = {}
+    for module in modules:
+        for cls in _classes_of(module):
+            if cls.name in found:
+                raise KesclError(f"two models are named '{cls.name}' ({found[cls.name].__module__} and "
+                                 f"{cls.__module__}); rename one.")
+            found[cls.name] = cls
+    return dict(sorted(found.items()))
+
+
+class _Registry(Mapping):
+    """The models by name, found on first use: a model folder that fails to load is then a
+    command's error (one sentence), not an import error of every command."""
+
+    @functools.cached_property
+    def _found(self) -> dict[str, type[Model]]:
+        return _discover()
+
+    def __getitem__(self, name: str) -> type[Model]:
+        return self._found[name]
+
+    def __iter__(self):
+        return iter(self._found)
+
+    def __len__(self) -> int:
+        return len(self._found)
+
+
+MODELS: Mapping[str, type[Model]] = _Registry()
 
 
 def get_model_class(name: str, where: str = "model") -> type[Model]:
@@ -124,5 +197,5 @@ def save_model(path: str | os.PathLike, model: Model, provenance: dict | None = 
         fh.write(text)
 
 
-__all__ = ["MODELS", "Model", "Param", "get_model_class", "load_model", "save_model",
+__all__ = ["MODELS", "Model", "Param", "get_model_class", "model_folders", "model_resource", "load_model", "save_model",
            "model_from_dict", "model_document"]

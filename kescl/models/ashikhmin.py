@@ -23,6 +23,7 @@ from kescl.models.base import Model, Param
 class AshikhminShirley(Model):
     name = "ashikhmin-shirley"
     kernel_file = "ashikhmin_shirley.cl"
+    example_file = "ashikhmin-shirley.json"
     summary = "Ashikhmin-Shirley anisotropic Phong BRDF (Schlick Fresnel, coupled diffuse)"
     schema = (
         Param("nu", 1, 1.0, 1e5, 20.0, "Phong exponent along the weft (x)"),

@@ -3,7 +3,8 @@ OpenCL kernel, and a float64 NumPy reference (the oracle the kernel is tested
 against).
 
 A model is one file here (reference + schema), one file in kernels/ (the
-kernel function ``kescl_brdf``) and one entry in :data:`kescl.models.MODELS`.
+kernel function ``kescl_brdf``), its example in examples/ and its section in
+formats/model.md; :data:`kescl.models.MODELS` finds it (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class Model:
     schema: ClassVar[tuple[Param, ...]]             # the numeric parameters (all the fitter sees)
     choices: ClassVar[tuple[Param, ...]] = ()       # choice parameters (Param.choice)
     summary: ClassVar[str]
+    example_file: ClassVar[str]                     # its example model file (kescl.presets.example_model)
 
     def __init__(self, params: dict | None = None, *, source: str = "model"):
         self.source = source

@@ -22,6 +22,7 @@ from kescl.models.base import INV_PI, Model, Param, fresnel_dielectric, half_vec
 class GGXAniso(Model):
     name = "ggx-aniso"
     kernel_file = "ggx_aniso.cl"
+    example_file = "ggx-aniso.json"
     summary = "anisotropic GGX microfacet BRDF (Smith masking, dielectric Fresnel)"
     schema = (
         Param("alpha_x", 1, 1e-3, 1.0, 0.2, "GGX roughness along the weft (x)"),

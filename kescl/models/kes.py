@@ -468,6 +468,7 @@ class _KesBase(Model):
 class KesModel(_KesBase):
     name = "kes"
     kernel_file = "kes.cl"
+    example_file = "kes-satin.json"
     summary = "the seed's extended-KES model, BRDF form of eq. (6)"
     schema = _kes_schema((Param("cos_floor", 1, COS_FLOOR, 1.0, COS_FLOOR,
                                 "grazing cap: floor of cos(theta_i) cos(theta_o) (1e-4 = the paper "
@@ -491,6 +492,7 @@ class KesModel(_KesBase):
 class KesMicrofacet(_KesBase):
     name = "kes-microfacet"
     kernel_file = "kes_microfacet.cl"
+    example_file = "kes-microfacet-satin.json"
     summary = "the KES distribution as a normalised microfacet NDF (Smith or V-cavity masking, Fresnel)"
     schema = _kes_schema((Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index (Fresnel)"),))
     choices = (Param.choice("masking", MASKING, DEFAULT_MASKING, "shadowing-masking: smith "

@@ -16,7 +16,8 @@ from click.testing import CliRunner
 from kescl.cli import main
 from kescl.errors import KesclError
 from kescl.io import registry
-from kescl.io.rgl import Warp2D, read_rgl, read_tensor_file, write_tensor_file
+from kescl.io.rgl import Warp2D, read_rgl
+from kescl.io.tensor_file import read_tensor_file, write_tensor_file
 from kescl.models import load_model
 from kescl.presets import example_model
 

@@ -80,6 +80,11 @@ Forms:
   cos theta_d = |wi + wo| / 2 (symmetric, so reciprocal bit for bit), the
   denominator floored at DEN_FLOOR (pairs within ~1e-5 degrees of the horizon)
   so f stays finite. With rho_d + rho_s <= 1 its directional albedo is <= 1.
+
+Over 500 lines as one module because it is one family: the curves, their
+orientation weights, the hemisphere quadrature and the normalisation and
+back-facing tables built from them are the KES distribution both forms share,
+as their kernels share kernels/kes_dist.h.
 """
 
 from __future__ import annotations

@@ -37,6 +37,12 @@ class Param:
         return cls(name, 1, math.nan, math.nan, default, doc, fit=False, choices=tuple(choices))
 
 
+def roughness_pair(what: str) -> tuple[Param, Param]:
+    """alpha_x, alpha_y: the widths of a microfacet-style lobe along the weft (x) and the warp (y)."""
+    return (Param("alpha_x", 1, 1e-3, 1.0, 0.2, f"{what} along the weft (x)"),
+            Param("alpha_y", 1, 1e-3, 1.0, 0.5, f"{what} along the warp (y)"))
+
+
 class Model:
     """Base class: subclasses set the class attributes and implement pack() and reference()."""
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kescl.models.base import INV_PI, Model, Param, fresnel_dielectric, half_vector
+from kescl.models.base import INV_PI, Model, Param, fresnel_dielectric, half_vector, roughness_pair
 
 
 class GGXAniso(Model):
@@ -25,8 +25,7 @@ class GGXAniso(Model):
     example_file = "ggx-aniso.json"
     summary = "anisotropic GGX microfacet BRDF (Smith masking, dielectric Fresnel)"
     schema = (
-        Param("alpha_x", 1, 1e-3, 1.0, 0.2, "GGX roughness along the weft (x)"),
-        Param("alpha_y", 1, 1e-3, 1.0, 0.5, "GGX roughness along the warp (y)"),
+        *roughness_pair("GGX roughness"),
         Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index of the fibre (Fresnel)"),
         Param("diffuse", 3, 0.0, 1.0, [0.05, 0.05, 0.05], "Lambertian albedo rho_d, RGB"),
         Param("specular", 3, 0.0, 10.0, [1.0, 1.0, 1.0], "specular scale rho_s, RGB"),

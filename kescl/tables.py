@@ -171,6 +171,13 @@ def anisotropize(table: IsoTable, n_phi_h: int = DEFAULT_PHI_H_BINS) -> AnisoTab
     return AnisoTable(rgb=view, reciprocal=True, meta=dict(table.meta), sampling=CENTRE)
 
 
+def aniso_interpolation(sampling: str) -> str:
+    """MoonRay's lookup for where an anisotropic table's samples sit (kescl.io.aniso.lookup):
+    quadrilinear for lower edges, whose weights put sample k at index k; the nearest bin
+    (constant) for centres, which it reads without a half-bin offset."""
+    return "quadrilinear" if check_sampling(sampling) == LOWER_EDGE else "constant"
+
+
 def table_brdf(table):
     """The table as a BRDF f(wi, wo) -> (N, 3) in 1/sr: MoonRay's quadrilinear lookup of a
     lower-edge anisotropic table, its nearest-bin lookup of a centre one, and the nearest bin
@@ -178,7 +185,7 @@ def table_brdf(table):
     if isinstance(table, AnisoTable):
         from kescl.io.aniso import lookup
 
-        interp = "quadrilinear" if table.sampling == LOWER_EDGE else "constant"
+        interp = aniso_interpolation(table.sampling)
         return lambda wi, wo: lookup(table, wi, wo, interp)
     n_th, n_td, n_pd = table.shape
     flat = np.where(table.valid[..., None], table.rgb, 0.0).reshape(-1, 3)

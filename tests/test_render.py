@@ -351,6 +351,30 @@ def test_merl_lookup_kernel_matches_the_canonical_reader(satin_merl, dir_pairs):
         assert same.mean() >= share, f"{precision}: {same.mean():.5f} of pairs in the same bin"
 
 
+@pytest.fixture(scope="module")
+def small_aniso_lower_edge():
+    from kescl.tabulate_aniso import tabulate_aniso
+    # lower edges, `kescl tabulate`'s default for .bsdf: the renderer reads it quadrilinearly
+    return tabulate_aniso(example_model("kes"), shape=(32, 48, 32, 24), show_progress=False)
+
+
+def test_lower_edge_table_kernel_is_moonrays_quadrilinear_lookup(small_aniso_lower_edge, dir_pairs):
+    from kescl.io.aniso import lookup
+
+    src = R.AnisoTableBRDF(small_aniso_lower_edge)
+    wi, wo = dir_pairs
+    ref = lookup(small_aniso_lower_edge, wi, wo, "quadrilinear")
+    np.testing.assert_array_equal(src.reference(wi, wo), ref)
+    peak = ref.max()
+    err64 = np.abs(_eval_table_kernel(src, wi, wo, "float64") - ref)
+    assert np.all(err64 <= 1e-12 * np.maximum(ref, 1e-6 * peak))
+    err32 = np.abs(_eval_table_kernel(src, wi, wo, "float32") - ref)
+    assert np.all(err32 <= 2e-5 * peak), err32.max() / peak
+    # not the constant lookup: the two differ wherever the pair is off the sample point
+    constant = lookup(small_aniso_lower_edge, wi, wo)
+    assert np.mean(np.any(np.abs(ref - constant) > 1e-3 * ref, axis=1)) > 0.3
+
+
 def test_aniso_lookup_kernel_matches_moonrays_lookup(small_aniso, dir_pairs):
     src = R.AnisoTableBRDF(small_aniso)
     wi, wo = dir_pairs
@@ -372,8 +396,10 @@ def _relative_image_error(a, b, alpha):
 # preset (BENCHMARKS.md, "Rendering"): mean absolute error over the mean radiance, and the
 # 99th-percentile pixel error over the image peak. Measured: MERL 90x90x180 on the sphere
 # 0.019 / 0.017; anisotropic 32x48x32x24 on the drape 0.061 / 0.057.
+# The same anisotropic table sampled at lower edges and read quadrilinearly: 0.0093 / 0.0064.
 MERL_MEAN_ERR, MERL_P99_ERR = 0.025, 0.025
 ANISO_MEAN_ERR, ANISO_P99_ERR = 0.075, 0.075
+QUADRILINEAR_MEAN_ERR, QUADRILINEAR_P99_ERR = 0.013, 0.01
 
 
 def test_merl_table_renders_like_its_model_averaged_over_rotation(satin_merl):
@@ -408,6 +434,28 @@ def test_aniso_table_renders_like_its_model(small_aniso):
     coarse = tabulate_aniso(model, shape=(16, 24, 16, 12), show_progress=False, sampling="centre")
     coarse_err, _ = _relative_image_error(image(R.AnisoTableBRDF(coarse)), want, renderer.coverage())
     assert 1.6 < coarse_err / mean_err < 2.6, (coarse_err, mean_err)
+
+
+def test_lower_edge_aniso_table_renders_like_its_model(small_aniso_lower_edge, small_aniso):
+    from kescl.tables import AnisoTable
+    from kescl.tabulate_aniso import tabulate_aniso
+
+    model = example_model("kes")
+    sc, s, lights = scene_samples("drape", width=64, spp=1)
+    renderer = R.Renderer(sc)
+    image = lambda src: renderer.image(renderer.shade(src, lights))
+    error = lambda table: _relative_image_error(image(R.AnisoTableBRDF(table)), want, renderer.coverage())
+    want = image(model)
+    mean_err, p99 = error(small_aniso_lower_edge)
+    assert mean_err < QUADRILINEAR_MEAN_ERR and p99 < QUADRILINEAR_P99_ERR, (mean_err, p99)
+    # at least as accurate as the centre table's nearest bin, and far better than reading the
+    # lower-edge samples as if they sat at the centres (the half-bin offset of a constant lookup)
+    assert mean_err < error(small_aniso)[0]
+    offset = AnisoTable(rgb=small_aniso_lower_edge.rgb, reciprocal=True, meta={}, sampling="centre")
+    assert 5 * mean_err < error(offset)[0]
+    # faster than first-order convergence: half the resolution is more than twice as far off
+    coarse = tabulate_aniso(model, shape=(16, 24, 16, 12), show_progress=False)
+    assert error(coarse)[0] / mean_err > 2.4
 
 
 def test_tables_load_from_every_format_kescl_writes(tmp_path, satin_merl, small_aniso):

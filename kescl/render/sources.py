@@ -44,26 +44,31 @@ class MerlTableBRDF:
 
 
 class AnisoTableBRDF:
-    """An anisotropic 4D table: MoonRay's piecewise-constant lookup (kernels/table_aniso.cl)."""
+    """An anisotropic 4D table: MoonRay's lookup for the table's sampling (kernels/table_aniso.cl),
+    quadrilinear for lower-edge samples, nearest bin for centres (tables.aniso_interpolation)."""
 
     kernel_file = "table_aniso.cl"
     kernel_headers = ("table_angles.h",)
     HEADER = 8
 
     def __init__(self, table, source: str = "table"):
+        from kescl.tables import aniso_interpolation
+
         self.table = table
         self.source = source
         self.name = "aniso-table"
+        self.interpolation = aniso_interpolation(table.sampling)
 
     def pack(self) -> np.ndarray:
         head = np.zeros(self.HEADER)
         head[:4] = self.table.shape
         head[4] = math.pi if self.table.reciprocal else 2.0 * math.pi
+        head[5] = self.interpolation == "quadrilinear"
         return np.concatenate([head, np.asarray(self.table.rgb, dtype=np.float64).reshape(-1)])
 
     def reference(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         from kescl.io.aniso import lookup
-        return lookup(self.table, wi, wo)
+        return lookup(self.table, wi, wo, self.interpolation)
 
 
 def _table_source(table, where: str):

@@ -118,15 +118,15 @@ FORMATS: tuple[Format, ...] = (
            write_brdf=lambda p, brdf, kind, desc: _rgl().write_rgl(p, brdf, kind == ISO, desc),
            read_brdf=lambda p: _rgl().read_rgl(p), describe=lambda p: _rgl().describe(p)),
 )
-BY_NAME = {f.name: f for f in FORMATS}
 
 
 def get(name: str) -> Format:
-    try:
-        return BY_NAME[name]
-    except KeyError:
+    # FORMATS itself, never a copy taken at import: every question reads the one registry
+    found = next((f for f in FORMATS if f.name == name), None)
+    if found is None:
         raise KesclError(f"unknown table format '{name}'; kescl knows "
-                         f"{', '.join(BY_NAME)}.") from None
+                         f"{', '.join(f.name for f in FORMATS)}.")
+    return found
 
 
 def suffixes() -> list[str]:

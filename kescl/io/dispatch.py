@@ -20,8 +20,8 @@ from kescl import geometry as geo
 from kescl.errors import KesclError
 from kescl.io import registry
 from kescl.io.registry import ANISO, ISO, WriteOptions
-from kescl.tables import (DEFAULT_PHI_H_BINS, LOWER_EDGE, AnisoTable, aniso_bin_centers, anisotropize,
-                          check_sampling, isotropize, table_brdf)
+from kescl.tables import (DEFAULT_PHI_H_BINS, LOWER_EDGE, AnisoTable, aniso_bin_centers, aniso_interpolation,
+                          anisotropize, check_sampling, isotropize, table_brdf)
 
 EXR_CONTAINERS = ("exr", "slices")  # float32 pixels
 
@@ -48,7 +48,7 @@ def convert(src: str | os.PathLike, dst: str | os.PathLike, to: str | None = Non
         out.write_brdf(dst, table_brdf(table), ANISO if aniso_in else ISO, f"kescl table {src.name}")
         return (f"wrote {dst} ({out.name}, {'anisotropic' if aniso_in else 'isotropic'}) from {src} "
                 f"({ANISO if aniso_in else ISO} table, read by "
-                f"{'quadrilinear' if aniso_in and table.sampling == LOWER_EDGE else 'nearest-bin'} lookup)")
+                f"{aniso_interpolation(table.sampling) if aniso_in else 'nearest-bin'} lookup)")
     kind = ANISO if aniso_in else ISO
     notes = []
 

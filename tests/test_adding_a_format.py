@@ -26,6 +26,7 @@ import numpy as np
 
 from kescl.errors import KesclError
 from kescl.fileio import atomic_write
+from kescl.io.header import starts_with
 from kescl.tables import IsoTable
 
 MAGIC = b"kescl-text-table 1\\n"
@@ -33,17 +34,15 @@ MAX_CELLS = 1 << 20
 
 
 def sniff(path: Path) -> bool:
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(len(MAGIC)) == MAGIC
-    except OSError:
-        return False
+    return starts_with(path, MAGIC)
 
 
 def read(path: Path) -> IsoTable:
-    lines = Path(path).read_bytes().split(b"\\n")
     if not sniff(path):
         raise KesclError(f"{path}: not a text table (the magic line is missing).")
+    if Path(path).stat().st_size > 100 * MAX_CELLS:
+        raise KesclError(f"{path}: larger than a text table of {MAX_CELLS} cells can be.")
+    lines = Path(path).read_bytes().split(b"\\n")
     try:
         shape = tuple(int(w) for w in lines[1].split())
     except ValueError:

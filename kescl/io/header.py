@@ -1,4 +1,4 @@
-"""The checks every binary table reader makes on its int32 header and file size."""
+"""The checks every binary table reader makes on its header (magic bytes, int32 words) and file size."""
 
 from __future__ import annotations
 
@@ -9,6 +9,15 @@ from typing import Callable
 import numpy as np
 
 from kescl.errors import KesclError
+
+
+def starts_with(path: Path, magic: bytes) -> bool:
+    """Whether the file begins with ``magic`` (a sniffer's test; never raises)."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(magic)) == magic
+    except OSError:
+        return False
 
 
 def header_words(path: Path, n_words: int) -> list[int] | None:

@@ -31,6 +31,7 @@ from typing import Callable
 import numpy as np
 
 from kescl.errors import KesclError
+from kescl.io.header import starts_with
 from kescl.io.tensor_file import MAGIC, read_tensor_file, write_tensor_file
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB (Rec. 709) luminance weights
@@ -49,11 +50,7 @@ NDF_FLOOR = 1e-4           # relative to the NDF's peak: keeps rgb = f / D finit
 # --- the format ---------------------------------------------------------------------------
 
 def sniff(path: Path) -> bool:
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(len(MAGIC)) == MAGIC
-    except OSError:
-        return False
+    return starts_with(path, MAGIC)
 
 
 # --- the parameterisation -----------------------------------------------------------------

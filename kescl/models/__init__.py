@@ -15,6 +15,7 @@ import importlib.util
 import json
 import os
 import pkgutil
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -56,11 +57,13 @@ def _discover() -> dict[str, type[Model]]:
                for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name) if info.name != "base"]
     for folder in model_folders():
         for path in sorted(folder.glob("*.py")):
-            spec = importlib.util.spec_from_file_location(f"kescl_model_path.{path.stem}", path)
+            spec = importlib.util.spec_from_file_location(f"kescl_model_path_{path.stem}", path)
             module = importlib.util.module_from_spec(spec)
+            sys.modules[spec.name] = module    # as an import would: dataclasses and pickle look there
             try:
                 spec.loader.exec_module(module)
             except Exception as exc:
+                del sys.modules[spec.name]
                 raise KesclError(f"{path} (on {MODEL_PATH_ENV}): the model module does not load "
                                  f"({type(exc).__name__}: {exc}).") from None
             modules.append(module)

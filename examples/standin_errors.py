@@ -5,8 +5,8 @@
 For each model: the stand-in kescl writes now (MaterialX standard_surface with the
 lobes the fit keeps, evaluated as MaterialX defines it) against one anisotropic GGX
 lobe plus sheen as an earlier kescl fitted it (--baseline: that version's
-kescl/usd.py, e.g. from `git show REV:kescl/usd.py`), all over kescl.usd's fit
-direction set, in kescl.usd.fit_metrics' terms.
+kescl/usd.py, e.g. from `git show REV:kescl/usd.py`), all over kescl.standin's fit
+direction set, in kescl.standin.fit_metrics' terms.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def baseline_values(path: str, model, wi, wo):
     from kescl.models.ggx import GGXAniso
 
     from kescl.materialx import standard_surface_brdf
-    from kescl.usd import standard_surface_roughness
+    from kescl.standin import standard_surface_roughness
 
     fit = old.fit_surface(model)
     sheen = (fit.sheen * old.sheen_lobe(wi, wo, fit.sheen_roughness))[:, None] * fit.sheen_color[None, :]
@@ -59,7 +59,7 @@ def main() -> None:
     args = ap.parse_args()
     from kescl.materialx import standard_surface_brdf
     from kescl.presets import example_model
-    from kescl.usd import fit_directions, fit_metrics, fit_surface
+    from kescl.standin import fit_directions, fit_metrics, fit_surface
 
     wi, wo = fit_directions()
     models = [(n, example_model(n)) for n in ("kes", "kes-microfacet", "ggx-aniso", "ward-aniso")]

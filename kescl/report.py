@@ -167,7 +167,7 @@ def stand_in_comparison(model, size: int = PREVIEW_SIZE // 2, fit=None) -> tuple
     """
     from kescl import render as R
     from kescl.materialx import standard_surface_brdf
-    from kescl.usd import fit_surface
+    from kescl.standin import fit_surface
 
     fit = fit or fit_surface(model)
     tiles, labels = [], []

@@ -278,7 +278,7 @@ def test_folder_names_never_collide(tmp_path):
     assert "[folder World.Looks.x_Satin]" in "\n".join(report.lines())
     again = bake(tmp_path / "scene.usda")
     assert again.made == [] and len(again.up_to_date) == 2
-    from kescl.bake import FOLDER_NAME_MAX, folder_name
+    from kescl.bake_manifest import FOLDER_NAME_MAX, folder_name
     deep = "/" + "/".join(["Scope"] * 40) + "/Mat"
     assert len(folder_name(deep)) <= FOLDER_NAME_MAX and folder_name(deep) != folder_name(deep + "2")
 

@@ -20,9 +20,10 @@ from kescl.cli import main
 from kescl.errors import KesclError
 from kescl.models import model_from_dict
 from kescl.presets import example_model
-from kescl.usd import (export_material, fit_ggx, fit_metrics, fit_surface, open_pbr_roughness,
-                       plugin_environment,
-                       standard_surface_roughness, write_tables)
+from kescl.standin import (fit_ggx, fit_metrics, fit_surface, open_pbr_roughness,
+                            standard_surface_roughness)
+from kescl.usd import export_material, write_tables
+from kescl.usdplugin import plugin_environment
 
 pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdShade, UsdUtils  # noqa: E402

@@ -41,7 +41,7 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name, grazing_cap,
     planned = table_paths(out.resolve().parent, out.stem, kinds)
     check_outputs([out, *planned.values()], [model_file], force=force)
     model = apply_grazing_cap(load_model(model_file), grazing_cap, model_file)
-    from kescl.usd import fit_surface
+    from kescl.standin import fit_surface
 
     fit = fit_surface(model)
     with commit_together():                     # the layer and its tables appear together or not at all
@@ -106,7 +106,7 @@ def usd_plugin_path(as_env):
     (formats/usd-material.md) and validators and renderer plugins find kescl_fabric
     without importing kescl.
     """
-    from kescl.usd import plugin_environment, plugin_path
+    from kescl.usdplugin import plugin_environment, plugin_path
 
     if not as_env:
         click.echo(str(plugin_path()))

@@ -1,12 +1,15 @@
 """The USD stand-in's error on the shipped presets and the demo's fitted satin (BENCHMARKS.md).
 
-    python examples/standin_errors.py [--baseline OLD_USD_PY]
+    python examples/standin_errors.py [--baseline OLD_USD_PY] [--reference model|capped]
 
 For each model: the stand-in kescl writes now (MaterialX standard_surface with the
 lobes the fit keeps, evaluated as MaterialX defines it) against one anisotropic GGX
 lobe plus sheen as an earlier kescl fitted it (--baseline: that version's
 kescl/usd.py, e.g. from `git show REV:kescl/usd.py`), all over kescl.standin's fit
-direction set, in kescl.standin.fit_metrics' terms.
+direction set, in kescl.standin.fit_metrics' terms. --reference capped fits and
+measures both against what a renderable material's tables hold for the paper-form
+models (kes, the demo's satin): the model after `--grazing-cap auto`
+(kescl.energy.renderable); other models are their own reference either way.
 """
 
 from __future__ import annotations
@@ -56,7 +59,10 @@ def baseline_values(path: str, model, wi, wo):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", help="an earlier kescl/usd.py whose single-lobe fit to compare against")
+    ap.add_argument("--reference", choices=("model", "capped"), default="model",
+                    help="what both fits approximate: the model, or its grazing-capped renderable form")
     args = ap.parse_args()
+    from kescl.energy import CAP_MODELS, renderable
     from kescl.materialx import standard_surface_brdf
     from kescl.presets import example_model
     from kescl.standin import fit_directions, fit_metrics, fit_surface
@@ -68,6 +74,9 @@ def main() -> None:
     import json
     models.insert(2, ("kes-twill", model_from_dict(json.loads(example_text("kes-twill.json")))))
     models.insert(0, ("demo satin", demo_satin()))
+    if args.reference == "capped":
+        models = [(n, renderable(m, "auto")[0] if m.name in CAP_MODELS else m) for n, m in models]
+    print(f"reference: {args.reference}")
     print(f"{'model':<16} {'lobes':<22} {'eta':>5} {'median':>7} {'p90':>6} {'decades':>8}   "
           f"{'base (kescl GGX)':>16} {'base (MaterialX)':>16} {'base eta':>8}  fit s")
     for name, model in models:

@@ -39,7 +39,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from kescl.bake_jobs import run_jobs
+from kescl.bake_jobs import baked_model, run_jobs
 from kescl.bake_manifest import content_hash, folder_name, material_options, read_manifest
 from kescl.bake_scene import (MATERIAL_PURPOSES, OPTIONAL_PURPOSES, RENDERED_PURPOSES, all_prims,
                               geometry_bindings, instance_root, kescl_shader, material_key, open_scene)
@@ -59,9 +59,12 @@ class BakeReport:
     folders: dict[str, str] = field(default_factory=dict)                # material -> folder
     instanced: dict[str, list[str]] = field(default_factory=dict)        # material -> instance paths
     warnings: list[tuple[str, str]] = field(default_factory=list)        # (material, stand-in warning)
+    capped: dict[str, dict] = field(default_factory=dict)                # material -> grazing-cap note
 
     def _where(self, m: str) -> str:
         extra = f" [folder {self.folders[m]}]" if m in self.folders else ""
+        if m in self.capped:
+            extra += f" [grazing cap cos_floor = {self.capped[m]['grazing_cap']:.4g}]"
         if m in self.instanced:
             extra += f" [instanced: baked once for {len(self.instanced[m])} instances]"
         return extra
@@ -81,20 +84,26 @@ class BakeReport:
         return out
 
 
-
 # --- the bake -------------------------------------------------------------------------
 
 def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None,
          show_progress: bool = False, *, purpose: str = "full", include_purposes=(),
          allow_outside: bool = False, scheduler: str | None = None,
-         workers: int | None = None) -> BakeReport:
+         workers: int | None = None, grazing_cap: str | float | None = None) -> BakeReport:
     """Bake the kescl materials that ``scene_path`` renders (see the module's docstring).
 
     purpose: the material purpose (allPurpose, full, preview); include_purposes:
     render purposes baked besides default and render (guide, proxy);
-    allow_outside: read model files outside the scene's folder tree.
+    allow_outside: read model files outside the scene's folder tree;
+    grazing_cap: "auto" or a cos_floor for the materials whose model has the cap
+    (kescl.energy.renderable; the others are baked as they are).
     """
     from pxr import Usd, UsdShade
+
+    from kescl.energy import CAP_MODELS, albedo_warning, parse_grazing_cap
+    from kescl.models import load_model
+
+    grazing_cap = parse_grazing_cap(grazing_cap)
 
     if purpose not in MATERIAL_PURPOSES:
         raise KesclError(f"unknown material purpose '{purpose}'; choose from {', '.join(MATERIAL_PURPOSES)}.")
@@ -144,6 +153,9 @@ def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None
         report.folders[name] = folder.name
         try:
             options = material_options(shader, scene_dir, allow_outside)
+            # the cap only where the model has one, so that it remakes only those materials
+            capped = grazing_cap is not None and load_model(options["model_file"]).name in CAP_MODELS
+            options["grazing_cap"] = grazing_cap if capped else None
             digest = content_hash(options)
         except KesclError as exc:
             report.failed.append((name, str(exc)))
@@ -173,13 +185,12 @@ def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None
             folder = entry["folder"]
             report.made.append((name, [str(folder / n) for n in entry["manifest"]["tables"].values()]
                                 + ["stand-in fit"]))
-            from kescl.energy import albedo_warning
-            from kescl.models import load_model
-
             model_file = entry["options"]["model_file"]
-            warning = albedo_warning(load_model(model_file), f"{name} ({model_file})")
+            warning = albedo_warning(baked_model(entry["options"], entry["manifest"]), f"{name} ({model_file})")
             if warning:
                 report.warnings.append((name, warning.removeprefix("warning: ")))
+        if entry["manifest"].get("grazing_cap"):
+            report.capped[name] = entry["manifest"]["grazing_cap"]
         baked.append(entry)
     if not baked:
         return report
@@ -191,7 +202,6 @@ def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None
 def _write_layer(stage, scene: Path, scene_dir: Path, layer_path: Path, baked: list[dict], report) -> None:
     from pxr import Sdf, Usd
 
-    from kescl.models import load_model
     from kescl.standin import StandIn
     from kescl.usd import author_material, record_stand_ins, save_stage
 
@@ -206,7 +216,7 @@ def _write_layer(stage, scene: Path, scene_dir: Path, layer_path: Path, baked: l
         fits[name] = fit
         if fit.warning():
             report.warnings.append((name, fit.warning()))
-        model = load_model(entry["options"]["model_file"])
+        model = baked_model(entry["options"], manifest)
         tables = {k: folder / n for k, n in manifest["tables"].items()}
         prim, shader = entry["prims"][0], entry["shader"]
         if prim.IsInstanceProxy():

@@ -29,13 +29,16 @@ def bake_material_job(job: dict) -> dict:
 
 
 def _bake_material(job: dict) -> dict:
+    from kescl.energy import renderable
     from kescl.fileio import atomic_write
     from kescl.models import load_model
     from kescl.standin import fit_surface
     from kescl.usd import write_tables
 
     options, folder = job["options"], Path(job["folder"])
-    model = load_model(options["model_file"])
+    model, cap_note = load_model(options["model_file"]), None
+    if options.get("grazing_cap") is not None:     # set only for models with the cap (kescl.bake)
+        model, cap_note = renderable(model, options["grazing_cap"])
     stem = Path(options["model_file"]).stem
     t0 = time.perf_counter()
     paths = write_tables(model, folder, stem, tuple(options["tables"]),
@@ -46,9 +49,21 @@ def _bake_material(job: dict) -> dict:
                 "hash": job["digest"], "model": model.name, "model_file": options["model_file"],
                 "tables": {k: p.name for k, p in paths.items()}, "stand_in": fit.to_dict(),
                 "wall_s": round(time.perf_counter() - t0, 3)}
+    if cap_note:
+        manifest["grazing_cap"] = cap_note
     with atomic_write(folder / MANIFEST, "w") as fh:
         fh.write(json.dumps(manifest, indent=2) + "\n")
     return manifest
+
+
+def baked_model(options: dict, manifest: dict):
+    """The model a material's tables and stand-in were made from: its model file, with the
+    grazing cap its manifest records (kescl.energy.with_cap)."""
+    from kescl.energy import with_cap
+    from kescl.models import load_model
+
+    model = load_model(options["model_file"])
+    return with_cap(model, manifest["grazing_cap"]) if manifest.get("grazing_cap") else model
 
 
 def run_jobs(jobs: list[dict], scheduler: str | None, workers: int | None) -> list[dict]:

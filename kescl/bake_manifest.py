@@ -130,6 +130,8 @@ def content_hash(options: dict) -> str:
         raise KesclError(f"{options['model_file']}: no such model file (named by a kescl material's "
                          "inputs:modelFile).") from None
     keyed = {k: options[k] for k in ("tables", "aniso_shape", "tint")}
+    if options.get("grazing_cap") is not None:      # absent when not asked: earlier bakes keep their hash
+        keyed["grazing_cap"] = options["grazing_cap"]
     h.update(json.dumps({"options": keyed, "kescl": __version__, "bake": BAKE_VERSION},
                         sort_keys=True).encode())
     return h.hexdigest()

@@ -189,6 +189,21 @@ def energy_provenance(model) -> dict:
     return {k: prov[k] for k in ("grazing_cap", "specular_factor") if k in prov}
 
 
+def parse_grazing_cap(cap: str | float | None) -> str | float | None:
+    """--grazing-cap's value: None, "auto" or a cos_floor in [1e-4, 1]; anything else one sentence."""
+    from kescl.errors import KesclError
+
+    if cap is None or cap == "auto":
+        return cap
+    try:
+        floor = float(cap)
+    except ValueError:
+        floor = math.nan
+    if not 1e-4 <= floor <= 1.0:     # also refuses nan
+        raise KesclError(f"--grazing-cap takes 'auto' or a number in [1e-4, 1], got {cap!r}.")
+    return floor
+
+
 def renderable(model, cap: str | float | None):
     """The model a renderer-bound output is made from, and a note for its provenance.
 
@@ -204,20 +219,25 @@ def renderable(model, cap: str | float | None):
         raise KesclError(f"--grazing-cap applies to the {', '.join(CAP_MODELS)} model (its cos_floor), "
                          f"not '{model.name}'.")
     factor = np.ones(3)
+    cap = parse_grazing_cap(cap)
     if cap == "auto":
         floor, factor = grazing_cap(model)
     else:
-        try:
-            floor = float(cap)
-        except ValueError:
-            raise KesclError(f"--grazing-cap takes 'auto' or a number in [1e-4, 1], got {cap!r}.") from None
+        floor = cap
     if np.any(np.asarray(model.params["diffuse"]) > ALBEDO_TARGET):
         raise KesclError(f"{model.source}: the diffuse albedo alone exceeds 1; lower it.")
-    capped = model.with_params(cos_floor=max(floor, model.params["cos_floor"]),
-                               specular=np.asarray(model.params["specular"]) * factor)
-    note = {"grazing_cap": capped.params["cos_floor"], "specular_factor": [float(x) for x in factor]}
+    note = {"grazing_cap": max(floor, model.params["cos_floor"]), "specular_factor": [float(x) for x in factor]}
+    return with_cap(model, note), note
+
+
+def with_cap(model, note: dict):
+    """``model`` with a grazing-cap note applied (its cos_floor, its specular x the factor), the
+    note in its provenance: how :func:`renderable` caps, and how a bake remakes the capped model
+    from the note its manifest keeps."""
+    capped = model.with_params(cos_floor=float(note["grazing_cap"]),
+                               specular=np.asarray(model.params["specular"]) * np.asarray(note["specular_factor"]))
     capped.provenance = {**getattr(model, "provenance", {}), **note}
-    return capped, note
+    return capped
 
 
 def for_renderer(model, cap: str | float | None, what: str):
@@ -231,7 +251,8 @@ def for_renderer(model, cap: str | float | None, what: str):
     if note:
         lines.append(f"{what}: grazing cap cos_floor = {note['grazing_cap']:.4g}, specular x "
                      f"[{', '.join(f'{x:.4g}' for x in note['specular_factor'])}] "
-                     f"(recorded in the tables' metadata where the format has any)")
+                     "(recorded in the tables' metadata where the format has any, and in a USD "
+                     "material's customData)")
     warning = albedo_warning(out, what)
     if warning:
         lines.append(warning)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kescl.energy import energy_provenance
 from kescl.errors import KesclError
 from kescl.fileio import pending_or_exists
 from kescl.models.base import Model
@@ -169,6 +170,10 @@ def author_material(stage, mat_path: str, model: Model, fit: StandIn, layer_dir:
     vset.SetVariantSelection("standard_surface")
 
     mprim.SetCustomDataByKey("kescl:surfaceFit", surface_fit_record(fit))
+    cap = energy_provenance(model)
+    if cap:     # the tables and stand-in are of the capped, renderable model (kescl.energy)
+        mprim.SetCustomDataByKey("kescl:grazingCap", float(cap["grazing_cap"]))
+        mprim.SetCustomDataByKey("kescl:specularFactor", Gf.Vec3d(*cap["specular_factor"]))
     return material
 
 
@@ -320,6 +325,11 @@ def describe_layer(path: Path) -> str:
             if v is not None and getattr(v, "path", ""):
                 state = "found" if v.resolvedPath else "MISSING"
                 lines.append(f"    {name}: {v.path} ({state})")
+        cap = prim.GetCustomDataByKey("kescl:grazingCap")
+        if cap is not None:
+            factor = prim.GetCustomDataByKey("kescl:specularFactor") or (1.0, 1.0, 1.0)
+            lines.append(f"    grazing cap: cos_floor = {cap:.4g}, specular x "
+                         f"[{', '.join(f'{x:.4g}' for x in factor)}]")
         fit = prim.GetCustomDataByKey("kescl:surfaceFit")
         if isinstance(fit, dict) and "median_rel_error" in fit:
             lines.append(f"    stand-in ({fit.get('network', 'standard_surface')}; lobes {fit.get('lobes', '?')}; "

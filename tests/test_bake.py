@@ -95,6 +95,42 @@ def test_changed_model_or_option_remakes_only_that_material(scene):
     assert [m for m, _ in report.made] == ["/World/Looks/RedSatin"]
 
 
+def test_grazing_cap_is_applied_recorded_and_part_of_the_hash(scene):
+    from kescl.energy import energy, renderable
+    from kescl.models import load_model
+
+    res = CliRunner().invoke(main, ["bake", str(scene), "--grazing-cap", "auto"])
+    assert res.exit_code == 0, res.output
+    capped, note = renderable(load_model(scene.parent / "kes-satin.json"), "auto")
+    assert energy(capped).max_albedo <= 1.0
+    # the kes material is capped (no albedo warning for it), the kes-microfacet one is as it was
+    assert f"[grazing cap cos_floor = {note['grazing_cap']:.4g}]" in res.output
+    red = next(line for line in res.output.splitlines() if line.startswith("made /World/Looks/RedSatin"))
+    black = next(line for line in res.output.splitlines() if line.startswith("made /World/Looks/BlackSatin"))
+    assert "grazing cap" in red and "grazing cap" not in black
+    assert not any("RedSatin" in line and "albedo reaches" in line for line in res.output.splitlines())
+    stage = Usd.Stage.Open(str(scene.parent / "scene.baked.usda"))
+    mat = stage.GetPrimAtPath("/World/Looks/RedSatin")
+    assert mat.GetCustomDataByKey("kescl:grazingCap") == pytest.approx(note["grazing_cap"])
+    assert tuple(mat.GetCustomDataByKey("kescl:specularFactor")) == pytest.approx(note["specular_factor"])
+    kes = UsdShade.Shader(stage.GetPrimAtPath("/World/Looks/RedSatin/KesclFabric"))
+    assert kes.GetInput("param:cos_floor").Get() == pytest.approx(note["grazing_cap"])
+    assert stage.GetPrimAtPath("/World/Looks/BlackSatin").GetCustomDataByKey("kescl:grazingCap") is None
+    manifest = json.loads((scene.parent / "scene.kescl" / "World.Looks.RedSatin" / "bake.json").read_text())
+    assert manifest["grazing_cap"]["grazing_cap"] == pytest.approx(note["grazing_cap"])
+
+    # the same cap again: nothing made; no cap: only the kes material is remade, uncapped
+    assert bake(scene, grazing_cap="auto").made == []
+    del stage, mat, kes       # USD keeps an open layer in memory: read the rewritten one afresh
+    report = bake(scene)
+    assert [m for m, _ in report.made] == ["/World/Looks/RedSatin"]
+    stage = Usd.Stage.Open(str(scene.parent / "scene.baked.usda"))
+    assert stage.GetPrimAtPath("/World/Looks/RedSatin").GetCustomDataByKey("kescl:grazingCap") is None
+    bad = CliRunner().invoke(main, ["bake", str(scene), "--grazing-cap", "2"])
+    assert bad.exit_code == 1 and "--grazing-cap takes 'auto' or a number in [1e-4, 1]" in bad.output
+    assert "Traceback" not in bad.output
+
+
 def test_making_geometry_visible_bakes_its_material(scene):
     bake(scene)
     stage = Usd.Stage.Open(str(scene))

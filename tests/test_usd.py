@@ -31,6 +31,7 @@ from pxr import Sdf, Usd, UsdShade, UsdUtils  # noqa: E402
 mx = pytest.importorskip("MaterialX", reason="the test extra installs MaterialX")
 
 VALIDATE = Path(__file__).parent / "usd_validate.py"
+EXAMPLES_DIR = Path(__file__).parent.parent / "examples"
 
 
 def plugin_env(with_plugin=True):
@@ -242,6 +243,29 @@ def test_cli_export_usd(tmp_path):
                                     "--tables", "none", "--tint", "2", "0", "0"])
     assert bad.exit_code == 1 and "--tint takes three numbers in [0, 1]" in bad.output
     assert not (tmp_path / "g.usda").exists()
+
+
+def test_export_usd_records_the_grazing_cap(tmp_path):
+    from kescl.energy import renderable
+
+    src = EXAMPLES_DIR / "kes-satin.json"
+    result = CliRunner().invoke(main, ["export-usd", str(src), "-o", str(tmp_path / "c.usda"), "--tables", "none",
+                                       "--grazing-cap", "auto"])
+    assert result.exit_code == 0, result.output
+    _, note = renderable(example_model("kes"), "auto")
+    stage = Usd.Stage.Open(str(tmp_path / "c.usda"))
+    mat = stage.GetPrimAtPath("/Kes_satin/Materials/Kes_satin")
+    assert mat.GetCustomDataByKey("kescl:grazingCap") == pytest.approx(note["grazing_cap"])
+    assert tuple(mat.GetCustomDataByKey("kescl:specularFactor")) == pytest.approx(note["specular_factor"])
+    kes = UsdShade.Shader(stage.GetPrimAtPath("/Kes_satin/Materials/Kes_satin/KesclFabric"))
+    assert kes.GetInput("param:cos_floor").Get() == pytest.approx(note["grazing_cap"])
+    info = CliRunner().invoke(main, ["info", str(tmp_path / "c.usda")])
+    assert f"grazing cap: cos_floor = {note['grazing_cap']:.4g}" in info.output
+    # without the cap the layer says nothing of one
+    plain = CliRunner().invoke(main, ["export-usd", str(src), "-o", str(tmp_path / "p.usda"), "--tables", "none"])
+    assert plain.exit_code == 0, plain.output
+    plain_stage = Usd.Stage.Open(str(tmp_path / "p.usda"))
+    assert plain_stage.GetPrimAtPath("/Kes_satin/Materials/Kes_satin").GetCustomDataByKey("kescl:grazingCap") is None
 
 
 def test_missing_table_is_refused(tmp_path):

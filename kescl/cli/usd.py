@@ -74,12 +74,15 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name, grazing_cap,
                    "process for a few materials, an embedded LocalCluster for many.")
 @click.option("--workers", default=None, type=click.IntRange(min=1),
               help="Worker processes of the embedded LocalCluster (default: Dask's choice).")
-def bake(scene, out_dir, purpose, include_purposes, allow_outside, scheduler, workers):
+@grazing_cap_option
+def bake(scene, out_dir, purpose, include_purposes, allow_outside, scheduler, workers, grazing_cap):
     """Make tables and shader inputs for the kescl materials SCENE renders.
 
     Writes SCENE.baked.usda, which sublayers SCENE and fills the materials in;
     a rerun remakes only materials whose model file or options changed. Every
     material is listed: made, up to date, failed or skipped, with the reason.
+    --grazing-cap applies to the materials whose model has the cap (kes); the
+    others are baked as they are.
     """
     import sys
 
@@ -87,7 +90,7 @@ def bake(scene, out_dir, purpose, include_purposes, allow_outside, scheduler, wo
 
     report = bake_scene(scene, out_dir, show_progress=True, purpose=purpose,
                         include_purposes=include_purposes, allow_outside=allow_outside,
-                        scheduler=scheduler, workers=workers)
+                        scheduler=scheduler, workers=workers, grazing_cap=grazing_cap)
     for line in report.lines():
         click.echo(line)
     if report.failed:

@@ -91,6 +91,12 @@ def test_a_fresh_process_finds_kescl_fabric_through_the_plugin_folder(exported):
     out = subprocess.run([sys.executable, "-c", probe], env=plugin_env(), capture_output=True, text=True,
                          timeout=120, cwd=str(path.parent)).stdout.strip().splitlines()[-1]
     assert out.startswith("True [") and "'modelFile'" in out and out.endswith("True False")
+    # PXR_PLUGINPATH_NAME alone registers the plugin but, in usd-core, no discovery reads its
+    # definition (formats/usd-material.md says why); a usd-core that changes this fails here
+    only_plugin_path = {**plugin_env(with_plugin=False), "PXR_PLUGINPATH_NAME": plugin_environment()["PXR_PLUGINPATH_NAME"]}
+    out = subprocess.run([sys.executable, "-c", probe], env=only_plugin_path, capture_output=True, text=True,
+                         timeout=120, cwd=str(path.parent)).stdout.strip().splitlines()[-1]
+    assert out == "False [] True False"
 
 
 def test_usd_plugin_path_command_prints_the_folder():

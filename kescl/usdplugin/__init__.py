@@ -21,8 +21,10 @@ def plugin_environment() -> dict:
 
     PXR_PLUGINPATH_NAME registers the plugin (Plug finds "kescl" and its
     resources); Sdr's filesystem discovery reads the definition from
-    PXR_SDR_FS_PLUGIN_SEARCH_PATHS for the extensions in PXR_SDR_FS_PLUGIN_ALLOWED_EXTS
-    (usd-core has no discovery that a plugin can extend without compiled code).
+    PXR_SDR_FS_PLUGIN_SEARCH_PATHS for the extensions in PXR_SDR_FS_PLUGIN_ALLOWED_EXTS.
+    PXR_PLUGINPATH_NAME alone cannot do: Sdr instantiates discovery plugins only
+    through compiled factories, and usd-core's own read nothing from other plugins
+    (formats/usd-material.md, "The kescl shader", gives the evidence).
     """
     folder = str(plugin_path())
     return {"PXR_PLUGINPATH_NAME": folder, "PXR_SDR_FS_PLUGIN_SEARCH_PATHS": folder,

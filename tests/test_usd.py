@@ -20,9 +20,10 @@ from kescl.cli import main
 from kescl.errors import KesclError
 from kescl.models import model_from_dict
 from kescl.presets import example_model
-from kescl.usd import (export_material, fit_ggx, fit_metrics, fit_surface, open_pbr_roughness,
-                       plugin_environment,
-                       standard_surface_roughness, write_tables)
+from kescl.standin import (fit_ggx, fit_metrics, fit_surface, open_pbr_roughness,
+                            standard_surface_roughness)
+from kescl.usd import export_material, write_tables
+from kescl.usdplugin import plugin_environment
 
 pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdShade, UsdUtils  # noqa: E402
@@ -30,6 +31,7 @@ from pxr import Sdf, Usd, UsdShade, UsdUtils  # noqa: E402
 mx = pytest.importorskip("MaterialX", reason="the test extra installs MaterialX")
 
 VALIDATE = Path(__file__).parent / "usd_validate.py"
+EXAMPLES_DIR = Path(__file__).parent.parent / "examples"
 
 
 def plugin_env(with_plugin=True):
@@ -89,6 +91,12 @@ def test_a_fresh_process_finds_kescl_fabric_through_the_plugin_folder(exported):
     out = subprocess.run([sys.executable, "-c", probe], env=plugin_env(), capture_output=True, text=True,
                          timeout=120, cwd=str(path.parent)).stdout.strip().splitlines()[-1]
     assert out.startswith("True [") and "'modelFile'" in out and out.endswith("True False")
+    # PXR_PLUGINPATH_NAME alone registers the plugin but, in usd-core, no discovery reads its
+    # definition (formats/usd-material.md says why); a usd-core that changes this fails here
+    only_plugin_path = {**plugin_env(with_plugin=False), "PXR_PLUGINPATH_NAME": plugin_environment()["PXR_PLUGINPATH_NAME"]}
+    out = subprocess.run([sys.executable, "-c", probe], env=only_plugin_path, capture_output=True, text=True,
+                         timeout=120, cwd=str(path.parent)).stdout.strip().splitlines()[-1]
+    assert out == "False [] True False"
 
 
 def test_usd_plugin_path_command_prints_the_folder():
@@ -241,6 +249,29 @@ def test_cli_export_usd(tmp_path):
                                     "--tables", "none", "--tint", "2", "0", "0"])
     assert bad.exit_code == 1 and "--tint takes three numbers in [0, 1]" in bad.output
     assert not (tmp_path / "g.usda").exists()
+
+
+def test_export_usd_records_the_grazing_cap(tmp_path):
+    from kescl.energy import renderable
+
+    src = EXAMPLES_DIR / "kes-satin.json"
+    result = CliRunner().invoke(main, ["export-usd", str(src), "-o", str(tmp_path / "c.usda"), "--tables", "none",
+                                       "--grazing-cap", "auto"])
+    assert result.exit_code == 0, result.output
+    _, note = renderable(example_model("kes"), "auto")
+    stage = Usd.Stage.Open(str(tmp_path / "c.usda"))
+    mat = stage.GetPrimAtPath("/Kes_satin/Materials/Kes_satin")
+    assert mat.GetCustomDataByKey("kescl:grazingCap") == pytest.approx(note["grazing_cap"])
+    assert tuple(mat.GetCustomDataByKey("kescl:specularFactor")) == pytest.approx(note["specular_factor"])
+    kes = UsdShade.Shader(stage.GetPrimAtPath("/Kes_satin/Materials/Kes_satin/KesclFabric"))
+    assert kes.GetInput("param:cos_floor").Get() == pytest.approx(note["grazing_cap"])
+    info = CliRunner().invoke(main, ["info", str(tmp_path / "c.usda")])
+    assert f"grazing cap: cos_floor = {note['grazing_cap']:.4g}" in info.output
+    # without the cap the layer says nothing of one
+    plain = CliRunner().invoke(main, ["export-usd", str(src), "-o", str(tmp_path / "p.usda"), "--tables", "none"])
+    assert plain.exit_code == 0, plain.output
+    plain_stage = Usd.Stage.Open(str(tmp_path / "p.usda"))
+    assert plain_stage.GetPrimAtPath("/Kes_satin/Materials/Kes_satin").GetCustomDataByKey("kescl:grazingCap") is None
 
 
 def test_missing_table_is_refused(tmp_path):

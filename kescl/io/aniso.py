@@ -23,7 +23,7 @@ from typing import Iterable
 import numpy as np
 
 from kescl.errors import KesclError
-from kescl.fileio import atomic_write
+from kescl.fileio import atomic_write, read_bounded
 from kescl.io.header import checked_header, dims_fit, header_words
 from kescl.tables import LOWER_EDGE, SAMPLINGS, AnisoTable, check_sampling, check_shape
 
@@ -40,6 +40,8 @@ MOONRAY_HALF_VECTOR_MIN_SQ = 1e-6
 MOONRAY_HALF_VECTOR_EPSILON = float(np.finfo(np.float32).eps)
 SIDECAR_SUFFIX = ".kescl.json"  # beside a centre-sampled table: MoonRay's header has no room
 SIDECAR_FORMAT = "kescl-aniso-sampling"
+SIDECAR_MAX_BYTES = 4096        # a sampling record is a one-line JSON object
+SCAN_BYTES = 1 << 24            # the value scan reads the file in pieces of this size
 
 
 def aniso_size(shape) -> int:
@@ -89,11 +91,11 @@ def _write_sidecar(path: str | os.PathLike, sampling: str) -> None:
 def read_sampling(path: str | os.PathLike) -> str:
     """Where the table at ``path`` was sampled: its sidecar's word, else MoonRay's lower edge."""
     side = sidecar_path(path)
-    if not side.exists():
+    if not side.exists() and not side.is_symlink():
         return LOWER_EDGE
-    try:
-        record = json.loads(side.read_text(encoding="utf-8")[:4096])
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+    try:  # bounded: a sidecar that is a device or a huge file must not be read to its end
+        record = json.loads(read_bounded(side, SIDECAR_MAX_BYTES, "a sampling record").decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
         record = None
     if not isinstance(record, dict) or record.get("format") != SIDECAR_FORMAT \
             or record.get("sampling") not in SAMPLINGS:
@@ -139,7 +141,11 @@ def read_aniso_header(path: str | os.PathLike) -> tuple[tuple[int, int, int, int
 
     words = checked_header(path, HEADER_BYTES // 4, 4, "an anisotropic table", aniso_size, MAX_CELLS,
                            hint=" (a MERL .binary has three)", check=check_flag)
-    return tuple(words[:4]), bool(words[4])
+    try:  # the shapes kescl's own tables may have (the writer's rule)
+        shape = check_shape(words[:4], bool(words[4]))
+    except KesclError as exc:
+        raise KesclError(f"{path}: {exc}") from None
+    return shape, bool(words[4])
 
 
 def check_values(rgb: np.ndarray, where: str, first: int = 0) -> None:
@@ -155,17 +161,20 @@ def check_values(rgb: np.ndarray, where: str, first: int = 0) -> None:
 
 
 def _scan_file(path: Path, shape) -> None:
-    """check_values over the file, one theta_h slab at a time by plain reads: a memory map
-    would keep every page it touched resident, up to the whole 6 GB table. A table that is
-    0 everywhere (no BRDF value at all: an empty or sparse file) is refused too."""
-    slab = math.prod(shape[1:]) * 3
+    """check_values over the file in pieces of SCAN_BYTES by plain reads: a memory map would
+    keep every page it touched resident, up to the whole 6 GB table, and one theta_h slab
+    can be as large. A table that is 0 everywhere (no BRDF value at all: an empty or sparse
+    file) is refused too."""
+    slab_floats = math.prod(shape[1:]) * 3
+    piece = SCAN_BYTES // CELL_BYTES * 3            # floats per read, whole cells
     lit = False
     with open(path, "rb") as fh:
         fh.seek(HEADER_BYTES)
         for i in range(shape[0]):
-            values = np.frombuffer(fh.read(4 * slab), dtype="<f4")
-            check_values(values[None], f"{path}", first=i)
-            lit = lit or bool(values.any())
+            for start in range(0, slab_floats, piece):
+                values = np.frombuffer(fh.read(4 * min(piece, slab_floats - start)), dtype="<f4")
+                check_values(values[None], f"{path}", first=i)
+                lit = lit or bool(values.any())
     if not lit:
         raise KesclError(f"{path}: every cell holds 0, so the table has no BRDF value at all; it "
                          "is empty or damaged.")

@@ -15,7 +15,7 @@ from typing import Callable
 GENERATORS: dict[str, Callable[[], list["Case"]]] = {}
 
 # Modules whose import registers generators.
-MODULES = ("hostile.kescl_formats",)
+MODULES = ("hostile.kescl_formats", "hostile.kescl_tables")
 
 
 @dataclass
@@ -24,7 +24,9 @@ class Case:
 
     ``files`` are written into a fresh folder (``{name}`` in a command is that
     file's path there); ``sparse`` makes files of a given size that take no
-    disk; ``links`` makes symbolic links (e.g. to /dev/zero); ``folders`` makes
+    disk (holes after the bytes ``files`` gives the same name, if any, and
+    before those ``tails`` gives it);
+    ``links`` makes symbolic links (e.g. to /dev/zero); ``folders`` makes
     folders. ``subject`` is the file a bad case's message must name. A
     control (``valid``) must succeed; a bad case must fail cleanly. ``slow``
     cases run only in the slow full-corpus test.
@@ -39,17 +41,20 @@ class Case:
     sparse: dict[str, int] = field(default_factory=dict)
     links: dict[str, str] = field(default_factory=dict)
     folders: list[str] = field(default_factory=list)
+    tails: dict[str, bytes] = field(default_factory=dict)
     slow: bool = False                  # run only by the slow full-corpus test (e.g. seconds-long controls)
 
     def to_json(self) -> dict:
         return {"format": self.format, "name": self.name, "commands": self.commands,
                 "files": {k: v.decode("latin-1") for k, v in self.files.items()},
                 "subject": self.subject, "valid": self.valid, "sparse": self.sparse,
-                "links": self.links, "folders": self.folders, "slow": self.slow}
+                "links": self.links, "folders": self.folders, "slow": self.slow,
+                "tails": {k: v.decode("latin-1") for k, v in self.tails.items()}}
 
     @classmethod
     def from_json(cls, d: dict) -> "Case":
-        return cls(**{**d, "files": {k: v.encode("latin-1") for k, v in d["files"].items()}})
+        return cls(**{**d, "files": {k: v.encode("latin-1") for k, v in d["files"].items()},
+                      "tails": {k: v.encode("latin-1") for k, v in d["tails"].items()}})
 
 
 def generator(fmt: str):

@@ -12,6 +12,7 @@ Results are one JSON object per command; the process's peak RSS over the bad cas
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import os
@@ -40,9 +41,11 @@ def materialise(case: Case, folder: Path) -> None:
         (folder / name).mkdir()
     for name, data in case.files.items():
         (folder / name).write_bytes(data)
-    for name, size in case.sparse.items():
-        with open(folder / name, "wb") as fh:
+    for name, size in case.sparse.items():  # holes after the file's own bytes, if it has any
+        with open(folder / name, "r+b" if name in case.files else "wb") as fh:
             fh.truncate(size)
+            fh.seek(size)
+            fh.write(case.tails.get(name, b""))
     for name, target in case.links.items():
         os.symlink(target, folder / name)
 
@@ -58,8 +61,9 @@ def snapshot(folder: Path) -> dict:
         elif p.stat().st_size > 1 << 28:
             st = p.stat()
             out[p.name] = f"big:{st.st_size}:{st.st_mtime_ns}"
-        else:
-            out[p.name] = hashlib.sha256(p.read_bytes()).hexdigest()
+        else:  # hashed in chunks: the runner's own reads must not count in the peak
+            with open(p, "rb") as fh:
+                out[p.name] = hashlib.file_digest(fh, "sha256").hexdigest()
     return out
 
 
@@ -81,6 +85,10 @@ def run_command(case: Case, args: list[str], folder: Path, timeout: float) -> di
         result, hung = None, True
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
+    # A kescl command is a process of its own: what its exception's frames hold (a table read
+    # before it was refused) would otherwise stay until the cycle collector runs, adding the
+    # previous commands' arrays to this one's peak.
+    gc.collect()
     seconds = time.monotonic() - started
     row = {"format": case.format, "case": case.name, "command": args[0], "valid": case.valid,
            "seconds": round(seconds, 3)}

@@ -1,0 +1,170 @@
+"""Generators for the table formats and USD scenes: MERL .binary, MoonRay's anisotropic .bsdf,
+EXR tables and environment maps, RGL tensor files, and scenes for `kescl bake`.
+
+Valid files are laid out from formats/merl.md, merl-aniso.md, exr-table.md,
+rgl.md and usd-material.md (byte layouts, header attributes, field tables),
+not from kescl's code; the EXR files are written with the OpenEXR binding
+and the scenes as USDA text.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from hostile import Case, generator
+from hostile.kescl_formats import GGX, HUGE, encoding_variants, file_shapes
+
+# --- shared ----------------------------------------------------------------------------------
+
+
+def table_commands(name: str, convert_to: str, *convert_flags: str) -> list[list[str]]:
+    """Every command that reads a table file: info, convert, render and import-brdf."""
+    src = "{" + name + "}"
+    return [["info", src], ["convert", src, "{" + convert_to + "}", *convert_flags],
+            ["render", src, "-o", "{r.png}", "--width", "8", "--spp", "1"],
+            ["import-brdf", src, "-o", "{out.capture}"]]
+
+
+def damaged_bytes(data: bytes) -> dict[str, bytes]:
+    """Cuts and flips that every binary reader must refuse."""
+    return {"empty file": b"", "3 bytes": data[:3], "truncated by one byte": data[:-1],
+            "cut in half": data[: len(data) // 2], "one byte too many": data + b"\0",
+            "random bytes": bytes(range(256)) * 8}
+
+
+# --- MERL .binary (formats/merl.md) -----------------------------------------------------------
+
+MERL_SCALES = (1.0 / 1500.0, 1.15 / 1500.0, 1.66 / 1500.0)
+MERL_SMALL = (4, 4, 8)        # a non-standard shape (fast controls); the spec's is 90 x 90 x 180
+
+
+def merl_bytes(dims, planes: np.ndarray | None = None, header=None) -> bytes:
+    """Three little-endian int32 dimensions, then the R, G and B float64 planes (C order)."""
+    if planes is None:   # 0.2 1/sr everywhere: v = f / s_c, float32-exact for convert
+        planes = np.stack([np.full(dims, 300.0), np.full(dims, 261.0), np.full(dims, 180.0)])
+    head = struct.pack("<3i", *(header if header is not None else dims))
+    return head + np.ascontiguousarray(planes, dtype="<f8").tobytes()
+
+
+MERL_COMMANDS = table_commands("t.binary", "out.exr")
+
+
+@generator("MERL .binary")
+def merl_cases() -> list[Case]:
+    cases = []
+
+    def case(name, data=None, valid=False, commands=None, **kw):
+        files = {"t.binary": data} if data is not None else {}
+        cases.append(Case("MERL .binary", name, commands or MERL_COMMANDS, files={**files, **kw.pop("files", {})},
+                          subject="t.binary", valid=valid, **kw))
+
+    good = merl_bytes(MERL_SMALL)
+    case("valid non-standard 4 x 4 x 8", good, valid=True, commands=[MERL_COMMANDS[0], MERL_COMMANDS[3],
+         ["convert", "{t.binary}", "{out.exr}", "--allow-rounding"]])
+    planes = np.stack([np.full(MERL_SMALL, v) for v in (300.0, 261.0, 180.0)])
+    planes[:, :, 2:] = -1.0                          # the below-horizon marker (θd ≥ 45°)
+    case("valid with below-horizon cells", merl_bytes(MERL_SMALL, planes), valid=True,
+         commands=[MERL_COMMANDS[0], MERL_COMMANDS[3]])
+    case("valid standard 90 x 90 x 180", merl_bytes((90, 90, 180)), valid=True,
+         commands=[MERL_COMMANDS[0], MERL_COMMANDS[2]], slow=True)
+    for what, data in damaged_bytes(good).items():
+        case(what, data)
+    n = math.prod(MERL_SMALL)
+    for what, header in {"dimensions wrap to 0 in int64": (2097152, 2097152, 4194304),
+                         "a zero dimension": (4, 0, 8), "a negative dimension": (4, -4, -8),
+                         "big-endian header": tuple(struct.unpack("<3i", struct.pack(">3i", *MERL_SMALL))),
+                         "dimensions of another size": (2, 4, 8)}.items():
+        case(what, merl_bytes(MERL_SMALL, header=header))
+    every = np.full((3,) + MERL_SMALL, -1.0)
+    case("all cells below the horizon", merl_bytes(MERL_SMALL, every))
+    for what, value in {"NaN cell": math.nan, "Inf cell": math.inf}.items():
+        p = planes.copy()
+        p[1, 0, 0, 0] = value
+        case(what, merl_bytes(MERL_SMALL, p))
+    # the issue's bomb: a valid 1024 x 1024 x 512 header on a sparse 12 GiB file
+    case("sparse 1024 x 1024 x 512 (12 GiB)", struct.pack("<3i", 1024, 1024, 512),
+         sparse={"t.binary": 12 + 24 * 1024 * 1024 * 512})
+    # the largest table kescl reads (2^23 cells), every cell NaN but its head: read in bounded memory
+    big = (128, 256, 256)
+    case("largest size, sparse (NaN-free zeros, one NaN)", merl_bytes((1, 1, 1), np.array([math.nan] * 3)
+                                                                     .reshape(3, 1, 1, 1), header=big),
+         sparse={"t.binary": 12 + 24 * math.prod(big)})
+    cases.append(Case("MERL .binary", "a MERL named .exr", table_commands("t.exr", "out.binary"),
+                      files={"t.exr": good}, subject="t.exr"))
+    cases += file_shapes("MERL .binary", "t.binary", MERL_COMMANDS)
+    return cases
+
+
+# --- MoonRay's anisotropic .bsdf (formats/merl-aniso.md) --------------------------------------
+
+ANISO_SMALL = (4, 8, 4, 8)
+SIDECAR = ".kescl.json"        # a centre-sampled table's record beside it
+
+
+def aniso_bytes(dims, values: np.ndarray | None = None, flag: int = 1, header=None) -> bytes:
+    """Four little-endian int32 sizes and the reciprocity flag, then float32 RGB triples."""
+    if values is None:
+        values = np.full(tuple(dims) + (3,), 0.25)
+    head = struct.pack("<5i", *(header if header is not None else (*dims, flag)))
+    return head + np.ascontiguousarray(values, dtype="<f4").tobytes()
+
+
+ANISO_COMMANDS = table_commands("t.bsdf", "out.exr")
+SIDECAR_JSON = {"format": "kescl-aniso-sampling", "version": 1, "sampling": "centre",
+                "spec": "formats/merl-aniso.md"}
+
+
+@generator("anisotropic .bsdf")
+def aniso_cases() -> list[Case]:
+    cases = []
+
+    def case(name, data=None, valid=False, commands=None, subject="t.bsdf", **kw):
+        files = ({"t.bsdf": data} if data is not None else {}) | kw.pop("files", {})
+        cases.append(Case("anisotropic .bsdf", name, commands or ANISO_COMMANDS, files=files,
+                          subject=subject, valid=valid, **kw))
+
+    good = aniso_bytes(ANISO_SMALL)
+    case("valid 4 x 8 x 4 x 8", good, valid=True)
+    case("valid non-reciprocal", aniso_bytes(ANISO_SMALL, flag=0), valid=True, commands=ANISO_COMMANDS[:2])
+    case("valid centre-sampled (sidecar)", good, valid=True, commands=ANISO_COMMANDS[:2],
+         files={"t.bsdf" + SIDECAR: json.dumps(SIDECAR_JSON).encode()})
+    for what, data in damaged_bytes(good).items():
+        case(what, data)
+    for what, header in {"flag 2": (*ANISO_SMALL, 2), "flag -1": (*ANISO_SMALL, -1),
+                         "a zero size": (4, 0, 4, 8, 1), "negative sizes": (-4, -8, 4, 8, 1),
+                         "sizes wrap to 0 in int64": (65536, 65536, 65536, 65536, 1),
+                         "a MERL header in front": (90, 90, 180, 0, 1)}.items():
+        case(what, aniso_bytes(ANISO_SMALL, header=header))
+    for what, value in {"NaN cell": math.nan, "Inf cell": math.inf, "negative cell": -0.25}.items():
+        v = np.full(ANISO_SMALL + (3,), 0.25)
+        v[2, 3, 1, 5, 1] = value
+        case(what, aniso_bytes(ANISO_SMALL, v))
+    case("every cell 0", aniso_bytes(ANISO_SMALL, np.zeros(ANISO_SMALL + (3,))))
+    # one theta_h slab of 1.2 GB (a sparse file), a NaN in its last cell: the value scan must
+    # read in bounded pieces
+    wide = (1, 3_200_000, 4, 8)
+    last = 20 + 12 * math.prod(wide)
+    case("one 1.2 GB slab, sparse, NaN at its end", aniso_bytes((1, 1, 1, 1), header=(*wide, 1)),
+         sparse={"t.bsdf": last - 12}, tails={"t.bsdf": struct.pack("<3f", math.nan, 0, 0)})
+    case("phi_d finer than the tabulator packs", aniso_bytes((1, 1, 1, 1), header=(1, 1, 1, 65536, 1)),
+         sparse={"t.bsdf": 20 + 12 * 65536})
+    case("more cells than MoonRay counts, sparse", aniso_bytes((1, 1, 1, 1), header=(1, 1, 1, 715_827_883, 0)),
+         sparse={"t.bsdf": 20 + 12 * 715_827_883})
+    for what, side in {"not JSON": b"{", "another format": json.dumps({**SIDECAR_JSON, "format": "x"}).encode(),
+                       "sampling unknown": json.dumps({**SIDECAR_JSON, "sampling": "corner"}).encode(),
+                       "a list": b"[1]", "100,000 nested lists": b"[" * 100_000,
+                       "latin-1 byte": json.dumps(SIDECAR_JSON).replace("centre", "centr\u00e9").encode()
+                       .replace(b"\\u00e9", b"\xe9")}.items():
+        case(f"sidecar {what}", good, subject="t.bsdf" + SIDECAR, files={"t.bsdf" + SIDECAR: side})
+    case("sidecar is a folder", good, subject="t.bsdf" + SIDECAR, folders=["t.bsdf" + SIDECAR])
+    case("sidecar links to /dev/zero", good, subject="t.bsdf" + SIDECAR, links={"t.bsdf" + SIDECAR: "/dev/zero"})
+    case("sidecar 1 TiB sparse", good, subject="t.bsdf" + SIDECAR, sparse={"t.bsdf" + SIDECAR: HUGE})
+    cases += file_shapes("anisotropic .bsdf", "t.bsdf", ANISO_COMMANDS)
+    return cases

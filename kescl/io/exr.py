@@ -173,6 +173,21 @@ def _open(path: Path, header_only: bool = False):
     return f
 
 
+def read_rgb_image(path: str | os.PathLike) -> np.ndarray:
+    """Any scanline EXR's R, G, B channels (or Y as grey) as float64 (H, W, 3), decoded quietly
+    and refused in one sentence when it cannot be (an environment map, for `render --env`)."""
+    path = Path(path)
+    with _quiet():
+        channels = _open(path).channels()
+    if all(c in channels for c in "RGB"):
+        planes = [channels[c].pixels for c in "RGB"]
+    elif "Y" in channels:
+        planes = [channels["Y"].pixels] * 3
+    else:
+        raise KesclError(f"{path}: the EXR image has no R, G, B (or Y) channels.")
+    return np.stack(planes, axis=-1).astype(np.float64)
+
+
 @contextlib.contextmanager
 def _quiet():
     """Silence what OpenEXR prints (Python's stdout, and the C library's stderr) while it
@@ -219,6 +234,10 @@ def read_exr_header(path: str | os.PathLike) -> dict:
     if header.get("kescl:version") != VERSION:
         raise KesclError(f"{path}: kescl EXR version {header.get('kescl:version')!r} is not supported "
                          f"(this kescl reads version {VERSION}).")
+    if fmt == SLICE_FORMAT and header.get("kescl:tableKind") not in AXES:
+        raise KesclError(f"{path}: a kescl slice image whose kescl:tableKind is "
+                         f"{header.get('kescl:tableKind')!r}, not 'isotropic' or 'anisotropic'; the "
+                         "file is damaged.")
     if fmt == FORMAT:
         kind = header.get("kescl:kind")
         if not isinstance(kind, str) or kind not in AXES:

@@ -28,23 +28,13 @@ class Light:
 
 
 def read_exr_rgb(path) -> np.ndarray:
-    """An EXR image's R, G, B channels as float64 (H, W, 3)."""
-    import OpenEXR
+    """An EXR image's R, G, B channels as float64 (H, W, 3), through the EXR reader of io/exr.py."""
+    from kescl.io.exr import read_rgb_image
 
     path = Path(path)
     if not path.exists():
         raise KesclError(f"{path}: no such environment map; check the path.")
-    try:
-        with OpenEXR.File(str(path), separate_channels=True) as f:
-            ch = f.channels()
-            planes = [ch[c].pixels for c in "RGB"] if all(c in ch for c in "RGB") else None
-            if planes is None and "Y" in ch:
-                planes = [ch["Y"].pixels] * 3
-    except Exception as exc:  # OpenEXR raises plain exceptions for unreadable files
-        raise KesclError(f"{path}: not a readable EXR image ({exc}).") from None
-    if planes is None:
-        raise KesclError(f"{path}: the EXR image has no R, G, B (or Y) channels.")
-    rgb = np.stack(planes, axis=-1).astype(np.float64)
+    rgb = read_rgb_image(path)
     if not np.all(np.isfinite(rgb)) or np.any(rgb < 0):
         raise KesclError(f"{path}: the environment map holds NaN, Inf or negative radiance.")
     return rgb

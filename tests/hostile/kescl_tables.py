@@ -32,11 +32,14 @@ def table_commands(name: str, convert_to: str, *convert_flags: str) -> list[list
             ["import-brdf", src, "-o", "{out.capture}"]]
 
 
-def damaged_bytes(data: bytes) -> dict[str, bytes]:
-    """Cuts and flips that every binary reader must refuse."""
-    return {"empty file": b"", "3 bytes": data[:3], "truncated by one byte": data[:-1],
-            "cut in half": data[: len(data) // 2], "one byte too many": data + b"\0",
-            "random bytes": bytes(range(256)) * 8}
+def damaged_bytes(data: bytes, sized: bool = True) -> dict[str, bytes]:
+    """Cuts and flips that every binary reader must refuse (a byte too many only where the
+    header fixes the size: an EXR reader ignores what follows the last chunk)."""
+    out = {"empty file": b"", "3 bytes": data[:3], "truncated by one byte": data[:-1],
+           "cut in half": data[: len(data) // 2], "random bytes": bytes(range(256)) * 8}
+    if sized:
+        out["one byte too many"] = data + b"\0"
+    return out
 
 
 # --- MERL .binary (formats/merl.md) -----------------------------------------------------------
@@ -167,4 +170,127 @@ def aniso_cases() -> list[Case]:
     case("sidecar links to /dev/zero", good, subject="t.bsdf" + SIDECAR, links={"t.bsdf" + SIDECAR: "/dev/zero"})
     case("sidecar 1 TiB sparse", good, subject="t.bsdf" + SIDECAR, sparse={"t.bsdf" + SIDECAR: HUGE})
     cases += file_shapes("anisotropic .bsdf", "t.bsdf", ANISO_COMMANDS)
+    return cases
+
+
+# --- EXR tables and environment maps (formats/exr-table.md) ----------------------------------
+
+EXR_ISO, EXR_ANISO = (4, 4, 8), (2, 4, 2, 8)
+SIZE_ATTRS = {"theta_h": "kescl:nThetaH", "phi_h": "kescl:nPhiH", "theta_d": "kescl:nThetaD",
+              "phi_d": "kescl:nPhiD"}
+AXES = {"isotropic": ["theta_h", "theta_d", "phi_d"], "anisotropic": ["theta_h", "phi_h", "theta_d", "phi_d"]}
+
+
+def exr_bytes(header: dict, channels: dict) -> bytes:
+    """An EXR file written by the OpenEXR binding (scanlines, ZIP unless the header says)."""
+    import OpenEXR
+
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage, **header}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "x.exr")
+        OpenEXR.File(header, channels).write(path)
+        return Path(path).read_bytes()
+
+
+def table_header(kind: str, shape) -> dict:
+    """The spec's attribute table for a table of this kind and shape."""
+    h = {"kescl:format": "kescl-brdf-table", "kescl:version": 1, "kescl:kind": kind, "kescl:axes": AXES[kind],
+         **{SIZE_ATTRS[a]: int(n) for a, n in zip(AXES[kind], shape)}, "kescl:reciprocal": 1,
+         "kescl:spec": "formats/exr-table.md"}
+    if kind == "anisotropic":
+        h["kescl:sampling"] = "lower-edge"
+    return h
+
+
+def table_pixels(shape, value=0.25, names="RGB") -> dict:
+    """The image of a table: phi_d along x, every other axis down the image."""
+    image = np.full((math.prod(shape[:-1]), shape[-1]), value, dtype=np.float32)
+    return {c: image.copy() for c in names}
+
+
+def declare_window(data: bytes, x_max: int, y_max: int) -> bytes:
+    """The file with its dataWindow (box2i: x_min, y_min, x_max, y_max) widened in place."""
+    at = data.index(b"dataWindow\0box2i\0") + len(b"dataWindow\0box2i\0") + 4
+    return data[:at + 8] + struct.pack("<2i", x_max, y_max) + data[at + 16:]
+
+
+EXR_COMMANDS = table_commands("t.exr", "out.binary", "--non-standard-size", "--isotropize")
+ENV_COMMANDS = [["render", "{m.json}", "--env", "{e.exr}", "-o", "{r.png}", "--width", "8", "--spp", "1",
+                 "--env-lights", "4"]]
+
+
+@generator("EXR tables, env maps")
+def exr_cases() -> list[Case]:
+    cases = []
+
+    def case(name, data, valid=False, commands=EXR_COMMANDS, subject="t.exr", **kw):
+        key = "e.exr" if commands is ENV_COMMANDS else "t.exr"
+        cases.append(Case("EXR tables, env maps", name, commands, files={key: data, "m.json": GGX, **kw.pop("files", {})},
+                          subject=subject if commands is not ENV_COMMANDS else "e.exr", valid=valid, **kw))
+
+    iso = exr_bytes(table_header("isotropic", EXR_ISO), table_pixels(EXR_ISO))
+    aniso = exr_bytes(table_header("anisotropic", EXR_ANISO), table_pixels(EXR_ANISO))
+    case("valid isotropic", iso, valid=True, commands=[EXR_COMMANDS[0], EXR_COMMANDS[1], EXR_COMMANDS[3]])
+    case("valid anisotropic", aniso, valid=True)
+    for kind, shape, good in (("isotropic", EXR_ISO, iso), ("anisotropic", EXR_ANISO, aniso)):
+        base = table_header(kind, shape)
+        for what, change in {"no kescl:format": {"kescl:format": None}, "format wrong": {"kescl:format": "x"},
+                             "version 2": {"kescl:version": 2}, "version as string": {"kescl:version": "1"},
+                             "kind unknown": {"kescl:kind": "spectral"}, "kind as number": {"kescl:kind": 3},
+                             "no kescl:axes": {"kescl:axes": None},
+                             "axes reversed": {"kescl:axes": AXES[kind][::-1]},
+                             "axes as string": {"kescl:axes": ",".join(AXES[kind])},
+                             "size missing": {"kescl:nThetaH": None},
+                             "size as string": {"kescl:nThetaH": str(shape[0])},
+                             "size as float": {"kescl:nThetaH": float(shape[0])},
+                             "size 0": {"kescl:nThetaH": 0}, "size -4": {"kescl:nThetaH": -4},
+                             "sizes past the cell limit": {"kescl:nThetaH": 2**31 - 1},
+                             "reciprocal 2": {"kescl:reciprocal": 2}, "reciprocal 0.5": {"kescl:reciprocal": 0.5},
+                             "reciprocal as string": {"kescl:reciprocal": "1"},
+                             **({"sampling unknown": {"kescl:sampling": "corner"}} if kind == "anisotropic" else {}),
+                             "a slice file": {"kescl:format": "kescl-brdf-slices"}}.items():
+            header = {k: v for k, v in {**base, **change}.items() if v is not None}
+            case(f"{kind} {what}", exr_bytes(header, table_pixels(shape)))
+        for what, px in {"channels R, G only": table_pixels(shape, names="RG"),
+                         "channels R, G, B, A": table_pixels(shape, names="RGBA"),
+                         "channel Y": table_pixels(shape, names="Y"),
+                         "image one row short": {c: v[:-1] for c, v in table_pixels(shape).items()},
+                         "every cell 0" if kind == "anisotropic" else "every cell the marker":
+                             table_pixels(shape, 0.0 if kind == "anisotropic" else -1.0),
+                         "negative value": {c: np.where(np.arange(shape[-1]) == 3, -0.5, v).astype(np.float32)
+                                            for c, v in table_pixels(shape).items()},
+                         "NaN": {c: np.where(np.arange(shape[-1]) == 3, np.nan, v).astype(np.float32)
+                                 for c, v in table_pixels(shape).items()}}.items():
+            if what == "every cell 0":
+                continue                         # an all-black anisotropic table is a table (no marker)
+            case(f"{kind} {what}", exr_bytes(base, px))
+        for what, data in damaged_bytes(good, sized=False).items():
+            case(f"{kind} {what}", data)
+        # the offset table follows the header; zeroing the file's last 8-byte words loses scanlines
+        case(f"{kind} scanline offsets zeroed", good[:-64] + b"\0" * 64)
+    # a kescl header claiming the largest table on a tiny file: the decoder must not allocate it
+    big = (1, 16384, 64, 682)
+    case("largest declared table, 1 KiB of pixels", exr_bytes({**table_header("anisotropic", big)},
+                                                             table_pixels((1, 1, 1, 682))))
+    # environment maps: any RGB (or Y) lat-long EXR
+    env = exr_bytes({}, {c: np.full((4, 8), 1.0, dtype=np.float32) for c in "RGB"})
+    case("valid environment map", env, valid=True, commands=ENV_COMMANDS)
+    case("valid environment map (Y)", exr_bytes({}, {"Y": np.full((4, 8), 1.0, dtype=np.float32)}), valid=True,
+         commands=ENV_COMMANDS)
+    for what, px in {"all black": {c: np.zeros((4, 8), np.float32) for c in "RGB"},
+                     "one pixel": {c: np.ones((1, 1), np.float32) for c in "RGB"}}.items():
+        case(f"valid environment map, {what}", exr_bytes({}, px), valid=True, commands=ENV_COMMANDS)
+    for what, px in {"no R, G, B or Y": {"Z": np.ones((4, 8), np.float32)},
+                     "NaN radiance": {c: np.full((4, 8), np.nan, np.float32) for c in "RGB"},
+                     "negative radiance": {c: np.full((4, 8), -1.0, np.float32) for c in "RGB"}}.items():
+        case(f"environment map {what}", exr_bytes({}, px), commands=ENV_COMMANDS)
+    for what, data in damaged_bytes(env, sized=False).items():
+        case(f"environment map {what}", data, commands=ENV_COMMANDS)
+    case("environment map declaring 65536 x 65536 pixels", declare_window(env, 65535, 65535),
+         commands=ENV_COMMANDS)
+    case("environment map scanline offsets zeroed", env[:-64] + b"\0" * 64, commands=ENV_COMMANDS)
+    cases += [Case("EXR tables, env maps", f"environment map {c.name}", ENV_COMMANDS, files={"m.json": GGX},
+                   subject="e.exr", folders=c.folders, links=c.links, sparse=c.sparse)
+              for c in file_shapes("EXR tables, env maps", "e.exr", ENV_COMMANDS)]
+    cases += file_shapes("EXR tables, env maps", "t.exr", EXR_COMMANDS)
     return cases

@@ -43,6 +43,7 @@ DTYPES = {1: np.uint8, 2: np.int8, 3: np.uint16, 4: np.int16, 5: np.uint32, 6: n
 CODES = {np.dtype(t): c for c, t in DTYPES.items()}
 MAX_FIELDS = 64
 MAX_ELEMENTS = 1 << 28  # per field; an RGL file is tens of MB
+MAX_DATA_BYTES = 1 << 27  # all fields together (128 MiB): the reader holds about three times this
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB (Rec. 709) luminance weights
 
 # What kescl writes (RGL's own files use 32 x 32 sample grids and 6-12 incidence nodes).
@@ -81,7 +82,7 @@ def read_tensor_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
         if not 1 <= n_fields <= MAX_FIELDS:
             raise KesclError(f"{path}: the header declares {n_fields} fields; a tensor file kescl "
                              f"reads has 1 to {MAX_FIELDS}.")
-        fields = {}
+        fields, total = {}, 0
         for k in range(n_fields):
             raw = fh.read(2)
             if len(raw) < 2:
@@ -107,6 +108,11 @@ def read_tensor_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
                 raise KesclError(f"{path}: field '{name}' (shape {shape}) does not fit in the file "
                                  f"({size:,} bytes); it is truncated or damaged.")
             fields[name] = (offset, DTYPES[code], shape)
+            total += nbytes
+            if total > MAX_DATA_BYTES:
+                raise KesclError(f"{path}: the fields hold more than {MAX_DATA_BYTES >> 20} MiB (field "
+                                 f"'{name}' has shape {shape}), the most kescl reads from a tensor file; "
+                                 "it is damaged or not an RGL material.")
     out = {}
     for name, (offset, dtype, shape) in fields.items():
         out[name] = np.fromfile(path, dtype=np.dtype(dtype).newbyteorder("<"), count=math.prod(shape),
@@ -486,6 +492,14 @@ def read_rgl(path: str | os.PathLike) -> RglBRDF:
         raise KesclError(f"{path}: the theta_i and phi_i nodes must increase.")
     if np.any(fields["sigma"] <= 0):
         raise KesclError(f"{path}: field 'sigma' has zero projected areas; it is damaged.")
+    if fields["jacobian"].size != 1 or fields["description"].dtype != np.uint8:
+        raise KesclError(f"{path}: field 'jacobian' must be one uint8 and 'description' uint8 text.")
+    if n_phi > 2:  # Mitsuba folds a wedge of phi_i by its reduction, and knows 2 and 4 only
+        span = float(fields["phi_i"][-1] - fields["phi_i"][0])
+        if round(2 * np.pi / span) not in (1, 2, 4) or not np.isclose(2 * np.pi / span,
+                                                                      round(2 * np.pi / span), rtol=1e-3):
+            raise KesclError(f"{path}: the phi_i nodes span {np.degrees(span):.6g} degrees; an RGL file's "
+                             "span 360, 180 or 90 degrees (Mitsuba's symmetry reduction 1, 2 or 4).")
     try:
         return RglBRDF(fields, str(path))
     except KesclError as exc:

@@ -294,3 +294,112 @@ def exr_cases() -> list[Case]:
               for c in file_shapes("EXR tables, env maps", "e.exr", ENV_COMMANDS)]
     cases += file_shapes("EXR tables, env maps", "t.exr", EXR_COMMANDS)
     return cases
+
+
+# --- RGL tensor files (formats/rgl.md) --------------------------------------------------------
+
+TENSOR_MAGIC = b"tensor_file\0"
+TENSOR_TYPES = {np.dtype(np.uint8): 1, np.dtype(np.float32): 10, np.dtype(np.float64): 11}
+
+
+def tensor_bytes(fields: dict, version=(1, 0), declared: dict | None = None) -> bytes:
+    """Mitsuba's tensor file: magic, version, field count, the field table, then each field's
+    C-order data at an 8-byte-aligned offset. ``declared`` overrides a field's table entry
+    (name -> (ndim, type code, offset, shape)) without changing the data written."""
+    arrays = {k: np.ascontiguousarray(v) for k, v in fields.items()}
+    table_size = sum(2 + len(k.encode()) + 2 + 1 + 8 + 8 * a.ndim for k, a in arrays.items())
+    offset = len(TENSOR_MAGIC) + 2 + 4 + table_size
+    entries, blobs = [], []
+    for name, a in arrays.items():
+        offset += -offset % 8
+        ndim, code, at, shape = (declared or {}).get(name, (a.ndim, TENSOR_TYPES[a.dtype], offset, a.shape))
+        raw = name.encode("latin-1") if isinstance(name, str) else name
+        entries.append(struct.pack("<H", len(raw)) + raw + struct.pack("<HBQ", ndim, code, at)
+                       + struct.pack(f"<{len(shape)}Q", *shape))
+        blobs.append((offset, a.astype(a.dtype.newbyteorder("<")).tobytes()))
+        offset += a.nbytes
+    out = bytearray(TENSOR_MAGIC + bytes(version) + struct.pack("<I", len(arrays)) + b"".join(entries))
+    for at, blob in blobs:
+        out += b"\0" * (at - len(out)) + blob
+    return bytes(out)
+
+
+def rgl_fields(n_theta=3, n_phi=1, res=8) -> dict:
+    """An RGB file of the spec's fields: a flat density everywhere, one colour."""
+    f32 = np.float32
+    return {"description": np.frombuffer(b"corpus", np.uint8),
+            "theta_i": np.linspace(0.0, 1.2, n_theta, dtype=f32),
+            "phi_i": np.linspace(-np.pi, np.pi, n_phi, dtype=f32) if n_phi > 1 else np.zeros(1, f32),
+            "ndf": np.full((res, res), 1.0 / np.pi, f32), "sigma": np.full((res, res), 0.5, f32),
+            "vndf": np.ones((n_phi, n_theta, res, res), f32), "luminance": np.ones((n_phi, n_theta, res, res), f32),
+            "rgb": np.full((n_phi, n_theta, 3, res, res), 0.1, f32), "jacobian": np.ones(1, np.uint8)}
+
+
+RGL_COMMANDS = table_commands("t.rgl.bsdf", "out.exr")
+
+
+@generator("RGL tensor .bsdf")
+def rgl_cases() -> list[Case]:
+    cases = []
+
+    def case(name, data, valid=False, commands=RGL_COMMANDS, **kw):
+        cases.append(Case("RGL tensor .bsdf", name, commands, files={"t.rgl.bsdf": data}, subject="t.rgl.bsdf",
+                          valid=valid, **kw))
+
+    good_fields = rgl_fields()
+    good = tensor_bytes(good_fields)
+    readers = [RGL_COMMANDS[0], RGL_COMMANDS[3]]       # convert and render refuse an RGL file by design
+    case("valid isotropic", good, valid=True, commands=readers)
+    case("valid anisotropic", tensor_bytes(rgl_fields(n_phi=5)), valid=True, commands=readers)
+    cases.append(Case("RGL tensor .bsdf", "valid, named .bsdf", [["info", "{t.bsdf}"],
+                      ["import-brdf", "{t.bsdf}", "-o", "{out.capture}"]], files={"t.bsdf": good}, valid=True))
+    for what, data in damaged_bytes(good).items():
+        if what != "one byte too many":             # data after the last field is allowed
+            case(what, data)
+    case("magic only", TENSOR_MAGIC)
+    case("version 2.0", tensor_bytes(good_fields, version=(2, 0)))
+    case("0 fields", TENSOR_MAGIC + bytes((1, 0)) + struct.pack("<I", 0))
+    case("4 billion fields", TENSOR_MAGIC + bytes((1, 0)) + struct.pack("<I", 2**32 - 1) + b"\0" * 64)
+    case("field table cut", good[:40])
+    rgb = good_fields["rgb"]
+    for what, entry in {"9 dimensions": (9, 10, 0, (1,) * 9), "type code 12": (5, 12, 0, rgb.shape),
+                        "offset past the end": (5, 10, 2**40, rgb.shape),
+                        "offset wraps with the size": (5, 10, 2**64 - 8, rgb.shape),
+                        "shape of 2^40 elements": (5, 10, 64, (1, 1, 3, 2**20, 2**20)),
+                        "shape whose product wraps in int64": (5, 10, 64, (2**32, 2**32, 1, 1, 1))}.items():
+        case(f"rgb {what}", tensor_bytes(good_fields, declared={"rgb": entry}))
+    for name in ("theta_i", "ndf", "vndf", "rgb", "jacobian", "description", "sigma", "luminance"):
+        case(f"without {name}", tensor_bytes({k: v for k, v in good_fields.items() if k != name}))
+    case("name not UTF-8", tensor_bytes({**{k: v for k, v in good_fields.items() if k != "rgb"},
+                                         "rgb\xe9": good_fields["rgb"]}))
+    case("spectral", tensor_bytes({**{k: v for k, v in good_fields.items() if k != "rgb"},
+                                   "wavelengths": np.linspace(400, 700, 4, dtype=np.float32),
+                                   "spectra": np.ones((1, 3, 4, 8, 8), np.float32)}))
+    for what, change in {"rgb with 4 dimensions": {"rgb": rgb[0]},
+                         "rgb for another node count": {"rgb": np.concatenate([rgb, rgb], axis=1)},
+                         "rgb with 2 channels": {"rgb": rgb[:, :, :2]},
+                         "vndf 1 x 1": {"vndf": np.ones((1, 3, 1, 1), np.float32)},
+                         "ndf NaN": {"ndf": np.full((8, 8), np.nan, np.float32)},
+                         "rgb Inf": {"rgb": np.full(rgb.shape, np.inf, np.float32)},
+                         "rgb negative": {"rgb": -rgb},
+                         "vndf all 0": {"vndf": np.zeros((1, 3, 8, 8), np.float32)},
+                         "sigma 0": {"sigma": np.zeros((8, 8), np.float32)},
+                         "theta_i decreasing": {"theta_i": good_fields["theta_i"][::-1].copy()},
+                         "theta_i repeated": {"theta_i": np.zeros(3, np.float32)},
+                         "theta_i as float64": {"theta_i": good_fields["theta_i"].astype(np.float64)},
+                         "jacobian empty": {"jacobian": np.zeros(0, np.uint8)},
+                         "description not UTF-8": {"description": np.frombuffer(b"\xff\xfe", np.uint8)}}.items():
+        ok = what in ("theta_i as float64", "description not UTF-8")  # the spec's types are what kescl writes
+        case(what, tensor_bytes({**good_fields, **change}), valid=ok, commands=readers if ok else RGL_COMMANDS)
+    narrow = rgl_fields(n_phi=3)
+    narrow["phi_i"] = np.array([0.0, 1e-6, 2e-6], np.float32)
+    case("phi_i nodes a millionth of a turn apart", tensor_bytes(narrow))
+    # a field of 2^28 float64 (2 GiB) in a sparse file: within the per-field limit, not the total
+    big = {**good_fields}
+    entry = (5, 11, 0, (1, 3, 3, 4096, 7281))
+    head = tensor_bytes(big, declared={"rgb": entry})
+    at = len(head) + 8 - len(head) % 8
+    case("rgb of 268 million float64, sparse", tensor_bytes(big, declared={"rgb": (*entry[:2], at, entry[3])}),
+         sparse={"t.rgl.bsdf": at + 8 * math.prod(entry[3])})
+    cases += file_shapes("RGL tensor .bsdf", "t.rgl.bsdf", RGL_COMMANDS)
+    return cases

@@ -392,6 +392,9 @@ def bake(scene_path: str | os.PathLike, out_dir: str | os.PathLike | None = None
         raise KesclError(f"{out_dir}: exists and is not a folder; bake keeps its files in this folder "
                          "(move the file away or pass --out-dir).")
     layer_path = scene_dir / f"{scene.stem}.baked.usda"
+    if layer_path.exists() and not layer_path.is_file():  # refused before any table is made
+        raise KesclError(f"{layer_path}: exists and is not a file; bake writes the baked layer there "
+                         "(move it away).")
     report = BakeReport(scene=scene)
 
     bindings = _geometry_bindings(stage, MATERIAL_PURPOSES[purpose], rendered)

@@ -91,8 +91,10 @@ def bake(scene, out_dir, purpose, include_purposes, allow_outside, scheduler, wo
     for line in report.lines():
         click.echo(line)
     if report.failed:
-        click.echo(f"kescl: error: {len(report.failed)} material(s) failed to bake (listed above); "
-                   "the others are in the baked layer.", err=True)
+        names = ", ".join(m for m, _ in report.failed)
+        rest = "the others are in the baked layer" if report.layer else "nothing was written"
+        click.echo(f"kescl: error: {scene}: {len(report.failed)} material(s) failed to bake ({names}, "
+                   f"listed above); {rest}.", err=True)
         sys.exit(1)
 
 

@@ -94,11 +94,12 @@ def merl_cases() -> list[Case]:
     # the issue's bomb: a valid 1024 x 1024 x 512 header on a sparse 12 GiB file
     case("sparse 1024 x 1024 x 512 (12 GiB)", struct.pack("<3i", 1024, 1024, 512),
          sparse={"t.binary": 12 + 24 * 1024 * 1024 * 512})
-    # the largest table kescl reads (2^23 cells), every cell NaN but its head: read in bounded memory
+    # the largest table kescl reads (2^23 cells, 201 MB), its first cell NaN
     big = (128, 256, 256)
-    case("largest size, sparse (NaN-free zeros, one NaN)", merl_bytes((1, 1, 1), np.array([math.nan] * 3)
-                                                                     .reshape(3, 1, 1, 1), header=big),
-         sparse={"t.binary": 12 + 24 * math.prod(big)})
+    for slow, commands in ((False, MERL_COMMANDS[:1]), (True, MERL_COMMANDS)):  # a second per read
+        case("largest size, sparse, a NaN first" + (" (every command)" if slow else ""),
+             merl_bytes((1, 1, 1), np.full((3, 1, 1, 1), math.nan), header=big), commands=commands, slow=slow,
+             sparse={"t.binary": 12 + 24 * math.prod(big)})
     cases.append(Case("MERL .binary", "a MERL named .exr", table_commands("t.exr", "out.binary"),
                       files={"t.exr": good}, subject="t.exr"))
     cases += file_shapes("MERL .binary", "t.binary", MERL_COMMANDS)
@@ -154,8 +155,10 @@ def aniso_cases() -> list[Case]:
     # read in bounded pieces
     wide = (1, 3_200_000, 4, 8)
     last = 20 + 12 * math.prod(wide)
-    case("one 1.2 GB slab, sparse, NaN at its end", aniso_bytes((1, 1, 1, 1), header=(*wide, 1)),
-         sparse={"t.bsdf": last - 12}, tails={"t.bsdf": struct.pack("<3f", math.nan, 0, 0)})
+    for slow, commands in ((False, ANISO_COMMANDS[:1]), (True, ANISO_COMMANDS)):  # seconds per read
+        case("one 1.2 GB slab, sparse, NaN at its end" + (" (every command)" if slow else ""),
+             aniso_bytes((1, 1, 1, 1), header=(*wide, 1)), commands=commands, slow=slow,
+             sparse={"t.bsdf": last - 12}, tails={"t.bsdf": struct.pack("<3f", math.nan, 0, 0)})
     case("phi_d finer than the tabulator packs", aniso_bytes((1, 1, 1, 1), header=(1, 1, 1, 65536, 1)),
          sparse={"t.bsdf": 20 + 12 * 65536})
     case("more cells than MoonRay counts, sparse", aniso_bytes((1, 1, 1, 1), header=(1, 1, 1, 715_827_883, 0)),
@@ -402,4 +405,113 @@ def rgl_cases() -> list[Case]:
     case("rgb of 268 million float64, sparse", tensor_bytes(big, declared={"rgb": (*entry[:2], at, entry[3])}),
          sparse={"t.rgl.bsdf": at + 8 * math.prod(entry[3])})
     cases += file_shapes("RGL tensor .bsdf", "t.rgl.bsdf", RGL_COMMANDS)
+    return cases
+
+
+# --- USD scenes for `kescl bake` (formats/usd-material.md, "kescl bake") ----------------------
+
+SCENE = """#usda 1.0
+(
+    defaultPrim = "World"
+{layer}
+)
+
+def Xform "World"
+{{
+    def Scope "Looks"
+    {{
+        def Material "Fabric"
+        {{
+            token outputs:kescl:surface.connect = </World/Looks/Fabric/KesclFabric.outputs:surface>
+
+            def Shader "KesclFabric"
+            {{
+                uniform token info:id = "kescl_fabric"
+{inputs}
+                token outputs:surface
+            }}
+        }}
+    }}
+
+    def Mesh "Drape" (
+        prepend apiSchemas = ["MaterialBindingAPI"]
+    )
+    {{
+        int[] faceVertexCounts = [3]
+        int[] faceVertexIndices = [0, 1, 2]
+        rel material:binding = </World/Looks/Fabric>
+        point3f[] points = [(0, 0, 0), (1, 0, 0), (1, 1, 0)]
+    }}
+}}
+"""
+# small tables, so a control bakes in seconds (the spec's defaults are merl,exr at full size)
+SCENE_INPUTS = {"modelFile": 'asset inputs:modelFile = @./m.json@',
+                "bakeTables": 'string inputs:bakeTables = "aniso"',
+                "bakeAnisoShape": 'string inputs:bakeAnisoShape = "4,8,4,8"'}
+MODEL = json.dumps({"format": "kescl-model", "version": 1, "model": "ggx-aniso",
+                    "params": {"alpha_x": 0.2, "alpha_y": 0.4}}).encode()
+BAKE = [["bake", "{scene.usda}"]]
+MATERIAL = "/World/Looks/Fabric"   # a failed material is named in the last line
+
+
+def scene_text(layer: str = "", **inputs) -> bytes:
+    lines = {**SCENE_INPUTS, **inputs}
+    return SCENE.format(layer=layer, inputs="\n".join(" " * 16 + v for v in lines.values() if v)).encode()
+
+
+@generator("USD scenes (bake)")
+def usd_cases() -> list[Case]:
+    cases = []
+
+    def case(name, scene=None, valid=False, subject="scene.usda", commands=BAKE, files=None, **kw):
+        base = {"m.json": MODEL} if files is None else files
+        cases.append(Case("USD scenes (bake)", name, commands,
+                          files={**base, **({"scene.usda": scene} if scene is not None else {})},
+                          subject=subject, valid=valid, **kw))
+
+    case("valid one-material scene", scene_text(), valid=True, commands=BAKE + [["info", "{scene.usda}"]])
+    for what, data in {"empty file": b"", "garbage after the magic": b"#usda 1.0\n(\n  garbage",
+                       "binary garbage": bytes(range(256)) * 4, "crate magic, truncated": b"PXR-USDC" + b"\0" * 8,
+                       "UTF-16": scene_text().decode().encode("utf-16"),
+                       "truncated in half": scene_text()[: len(scene_text()) // 2]}.items():
+        case(what, data)
+    for what, line in {
+        "modelFile as string": 'string inputs:modelFile = "./m.json"',
+        "modelFile as int": "int inputs:modelFile = 3",
+        "modelFile as asset array": "asset[] inputs:modelFile = [@./m.json@]",
+        "modelFile missing": "",
+        "modelFile empty": "asset inputs:modelFile = @@",
+        "modelFile @/dev/zero@": "asset inputs:modelFile = @/dev/zero@",
+        "modelFile @../../etc/passwd@": "asset inputs:modelFile = @../../etc/passwd@",
+        "modelFile absolute /etc/passwd": "asset inputs:modelFile = @/etc/passwd@",
+        "modelFile absolute path outside the tree": "asset inputs:modelFile = @/tmp/m.json@",
+        "modelFile not there": "asset inputs:modelFile = @./nothing.json@",
+        "modelFile a folder": "asset inputs:modelFile = @./models@",
+    }.items():
+        case(what, scene_text(modelFile=line), subject=MATERIAL, folders=["models"] if "folder" in what else [])
+    case("modelFile links to /dev/zero", scene_text(modelFile="asset inputs:modelFile = @./zero.json@"),
+         subject=MATERIAL, links={"zero.json": "/dev/zero"})
+    case("modelFile 1 TiB sparse", scene_text(), subject=MATERIAL, files={}, sparse={"m.json": HUGE})
+    case("modelFile not a model", scene_text(), subject=MATERIAL, files={"m.json": b"[" * 100_000})
+    for what, shape in {"shape bomb 90,1000000,90,180": "90,1000000,90,180", "shape 2^64": f"{2**64},1,1,1",
+                        "shape of 3 numbers": "4,8,8", "shape with a 0": "4,8,0,8", "shape negative": "4,-8,4,8",
+                        "shape words": "four,8,4,8", "shape 1e3": "1e3,8,4,8",
+                        "shape 200,000 digits": "9" * 200_000 + ",8,4,8"}.items():
+        case(what, scene_text(bakeAnisoShape=f'string inputs:bakeAnisoShape = "{shape}"'), subject=MATERIAL)
+    case("shape as int array", scene_text(bakeAnisoShape="int[] inputs:bakeAnisoShape = [4, 8, 4, 8]"), subject=MATERIAL)
+    case("tables unknown", scene_text(bakeTables='string inputs:bakeTables = "merl,bogus"'), subject=MATERIAL)
+    case("tables as int", scene_text(bakeTables="int inputs:bakeTables = 1"), subject=MATERIAL)
+    case("scene.kescl exists as a file", scene_text(), subject="scene.kescl",
+         files={"m.json": MODEL, "scene.kescl": b"not a folder"})
+    case("scene.baked.usda exists as a folder", scene_text(), subject="scene.baked.usda",
+         folders=["scene.baked.usda"])
+    # USD skips a sublayer it cannot read (a device holds no layer) with a warning, as a renderer
+    # does, and reads nothing from it: the bake completes
+    case("sublayer linking to /dev/zero", scene_text(layer='    subLayers = [@./zero.usda@]'),
+         links={"zero.usda": "/dev/zero"}, valid=True)
+    case("sublayer @/dev/zero@", scene_text(layer='    subLayers = [@/dev/zero@]'), valid=True, slow=True)
+    case("sublayer of itself", scene_text(layer='    subLayers = [@./scene.usda@]'), valid=True, slow=True)
+    for c in file_shapes("USD scenes (bake)", "scene.usda", BAKE + [["info", "{scene.usda}"]]):
+        case(f"scene {c.name}", files={"m.json": MODEL}, subject="scene.usda", folders=c.folders, links=c.links,
+             sparse=c.sparse, commands=c.commands)
     return cases

@@ -88,3 +88,12 @@ def csv_rows(text: str, where: str):
         if row:
             first = False
         yield reader.line_num, row
+
+
+def csv_records(text: str, where: str):
+    """(line number, cells) of the records of a kescl CSV (formats/capture.md, "Plain CSV"):
+    blank lines and lines starting with ``#`` are skipped. The one rule for every CSV kescl
+    reads (import-csv's samples, eval's directions)."""
+    for line, row in csv_rows(text, where):
+        if row and not row[0].lstrip().startswith("#") and any(c.strip() for c in row):
+            yield line, row

@@ -115,6 +115,33 @@ def test_bad_csvs_are_one_sentence_for_import_and_eval(tmp_path, data, fragments
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv", "m.json"]
 
 
+COMMENTED_CSV = ("\ufeff# exported by another goniometer\n\n# columns:\nTheta_i,PHI_I,theta_o,phi_o,r,g,b\n"
+                 "45,0,45,180,0.5,0.4,0.3\n# a note between rows\n\n30,90,60,270,0.2,0.2,0.1\n")
+
+
+def test_import_and_eval_read_one_csv_layout(tmp_path):
+    """One record rule (formats/capture.md, "Plain CSV"): a BOM, blank lines and '#' lines
+    skipped, column names in any case; the line numbers of errors are the file's own."""
+    from kescl.capture.file import read_capture
+
+    data = tmp_path / "in.csv"
+    data.write_text(COMMENTED_CSV, encoding="utf-8")
+    model = tmp_path / "m.json"
+    model.write_text(example_text("ggx-aniso.json"))
+    assert run("import-csv", data, "-o", tmp_path / "c.capture").exit_code == 0
+    r = run("eval", model, "--csv", data, "-o", tmp_path / "e.csv")
+    assert r.exit_code == 0, r.output
+    echoed = [line.split(",") for line in (tmp_path / "e.csv").read_text().splitlines()]
+    assert echoed[0][:4] == ["Theta_i", "PHI_I", "theta_o", "phi_o"] and len(echoed) == 3
+    cap = read_capture(tmp_path / "c.capture")
+    assert [[float(x) for x in row[:4]] for row in echoed[1:]] == \
+        [[cap.theta_i[k], cap.phi_i[k], cap.theta_o[k], cap.phi_o[k]] for k in range(2)]
+    bad = tmp_path / "bad.csv"
+    bad.write_text(COMMENTED_CSV.replace("30,90,60", "30,ninety,60"), encoding="utf-8")
+    sentence(run("import-csv", bad, "-o", tmp_path / "x.capture"), str(bad), "line 8", "'ninety'")
+    sentence(run("eval", model, "--csv", bad, "-o", tmp_path / "x.csv"), str(bad), "line 8", "'ninety'")
+
+
 @pytest.mark.parametrize("make, fragments", [
     (lambda p: p.mkdir(), ["is a folder"]),
     (lambda p: p.write_bytes(b"45 0 45 180\n30 0 30 1_80\n"), ["line 2", "not a number"]),

@@ -289,12 +289,11 @@ CSV_RGB = ("r", "g", "b")
 
 def import_csv(csv_path, out_path) -> Capture:
     """Convert a plain CSV of calibrated BRDF samples into a capture file; refuse bad rows by line."""
-    from kescl.text import csv_rows, parse_number, read_text
+    from kescl.text import csv_records, parse_number, read_text
 
     csv_path = Path(csv_path)
     where = str(csv_path)
-    records = ((i, row) for i, row in csv_rows(read_text(csv_path, "a CSV of samples"), where)
-               if row and not row[0].lstrip().startswith("#") and any(c.strip() for c in row))
+    records = csv_records(read_text(csv_path, "a CSV of samples"), where)
     try:
         header_line, names = next(records)
     except StopIteration:

@@ -1,4 +1,5 @@
-"""Direction CSVs for `kescl eval`: columns theta_i, phi_i, theta_o, phi_o in degrees."""
+"""Direction CSVs for `kescl eval`: columns theta_i, phi_i, theta_o, phi_o in degrees, read by the
+same record rule as import-csv's samples (kescl.text.csv_records)."""
 
 from __future__ import annotations
 
@@ -18,24 +19,24 @@ ZENITH = {"theta_i", "theta_o"}
 
 def read_direction_csv(path: str):
     """(header, rows, angles (N, 4) in degrees); errors name the file and line."""
-    from kescl.text import csv_rows, parse_number, read_text
+    from kescl.text import csv_records, parse_number, read_text
 
     name = "stdin" if path == "-" else path
-    reader = csv_rows(read_text(path, "a CSV of directions"), name)
+    reader = csv_records(read_text(path, "a CSV of directions"), name)
     try:
-        header = [h.strip() for h in next(reader)[1]]
+        header_line, header = next(reader)
     except StopIteration:
         raise KesclError(f"{name}: the CSV is empty; it needs a header row with "
                          f"{', '.join(ANGLE_COLUMNS)}.") from None
-    missing = [c for c in ANGLE_COLUMNS if c not in header]
+    header = [h.strip() for h in header]
+    names = [h.lower() for h in header]      # column names are case-insensitive, as import-csv's
+    missing = [c for c in ANGLE_COLUMNS if c not in names]
     if missing:
-        raise KesclError(f"{name}: line 1: missing column(s) {', '.join(missing)} "
+        raise KesclError(f"{name}: line {header_line}: missing column(s) {', '.join(missing)} "
                          f"(need {', '.join(ANGLE_COLUMNS)}, in degrees).")
-    cols = [header.index(c) for c in ANGLE_COLUMNS]
+    cols = [names.index(c) for c in ANGLE_COLUMNS]
     rows, angles = [], []
     for lineno, row in reader:
-        if not row or all(not c.strip() for c in row):
-            continue
         if len(row) != len(header):
             raise KesclError(f"{name}: line {lineno}: {len(row)} fields, the header has {len(header)}.")
         vals = []

@@ -457,7 +457,10 @@ def csv_cases() -> list[Case]:
     case("valid", SAMPLES_CSV, valid=True)
     case("valid with BOM, comments, blank lines and an extra column",
          "\ufeff# measured\ntheta_i,phi_i,theta_o,phi_o,r,g,b,note\n\n45,0,45,180,0.5,0.4,0.3,a\n",
-         commands=[IMPORT], valid=True)
+         valid=True)
+    case("valid with capitalised names and a comment between rows",
+         "Theta_i,Phi_i,Theta_o,Phi_o,R,G,B\n45,0,45,180,0.5,0.4,0.3\n# next\n30,90,60,270,0.2,0.2,0.1\n",
+         valid=True)
     case("valid with BOM and an extra column", "\ufefftheta_i,phi_i,theta_o,phi_o,note\n45,0,45,180,a\n",
          commands=[EVAL], valid=True)
     case("valid value column", "theta_i,phi_i,theta_o,phi_o,value\n45,0,45,180,0.5\n", valid=True)

@@ -622,6 +622,49 @@ def export_material(model: Model, out_path: str | os.PathLike, tables: dict | No
     return out_path
 
 
+# What USD allows as a shader's asset input inside a package (its checker's basic USDZ image
+# formats): of kescl's tables, the EXR ones; the model travels as its inputs:param:* values.
+USDZ_TABLES = ("exr", "exr-aniso")
+
+
+def export_usdz(model: Model, out_path: str | os.PathLike, kinds=(), tint=None, *,
+                model_path: str | os.PathLike, name: str | None = None, fit: StandIn | None = None,
+                aniso_shape=None, show_progress: bool = False) -> Path:
+    """Write the material as one .usdz package holding its layer (.usdc) and its EXR tables,
+    made by usd-core's UsdUtils.CreateNewUsdzPackage (formats/usd-material.md). The layer
+    names no model file (a JSON file is not an asset a package may hold); the parameters
+    are on the shader. Built in a hidden folder beside the output and packaged under a
+    temporary name, so the package appears whole or not at all."""
+    import tempfile
+
+    from pxr import Sdf, UsdUtils
+
+    from kescl.fileio import atomic_path, write_error
+
+    other = [k for k in kinds if k not in USDZ_TABLES]
+    if other:
+        raise KesclError(f"{out_path}: a .usdz package holds only the image files USD allows in a "
+                         f"package, so of kescl's tables only {' and '.join(USDZ_TABLES)}, not "
+                         f"{', '.join(other)}; choose --tables {','.join(USDZ_TABLES)} or write a .usda.")
+    out_path = Path(out_path)
+    check_tint(tint)                          # before any table is made
+    try:
+        work = tempfile.TemporaryDirectory(prefix=".kescl-usdz-", dir=out_path.resolve().parent)
+    except OSError as exc:
+        raise write_error(out_path, exc) from None
+    with work as folder:
+        folder = Path(folder)
+        tables = write_tables(model, folder, out_path.stem, kinds, aniso_shape=aniso_shape,
+                              show_progress=show_progress)
+        layer = export_material(model, folder / f"{out_path.stem}.usdc", tables, tint,
+                                name=name or Path(model_path).stem, fit=fit)
+        with atomic_path(out_path, suffix=".usdz") as package:
+            if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(layer)), str(package)):
+                raise KesclError(f"cannot write {out_path}: USD could not make the package; nothing "
+                                 "was written.")
+    return out_path
+
+
 def save_stage(stage, out_path: Path) -> None:
     """Export to a temporary name beside out_path, then rename (the file is never half-written)."""
     from kescl.fileio import atomic_path

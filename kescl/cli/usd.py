@@ -11,12 +11,13 @@ from kescl.cli.tables import apply_grazing_cap, grazing_cap_option
 @main.command("export-usd")
 @click.argument("model_file", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="USD layer to write (.usda, .usd or .usdc).")
+              help="USD layer to write (.usda, .usd or .usdc), or a .usdz package holding the layer, "
+                   "the model file and the tables.")
 @click.option("--tint", nargs=3, type=float, default=None, metavar="R G B",
               help="Recolour the diffuse term (linear RGB in [0, 1]), as the seed dyes its black fabric red.")
 @click.option("--tables", default="merl,exr", show_default=True,
               help="Tables to make beside the layer and reference: comma-separated merl, exr, aniso, "
-                   "exr-aniso; 'none' for none.")
+                   "exr-aniso; 'none' for none (a .usdz holds exr, exr-aniso; default exr).")
 @click.option("--aniso-shape", default=None,
               help="Resolution N_TH,N_PH,N_TD,N_PD of an aniso table (default MoonRay's 90,360,90,180).")
 @click.option("--name", default=None, help="Material name (default: the model file's name).")
@@ -37,18 +38,27 @@ def export_usd(model_file, output, tint, tables, aniso_shape, name, grazing_cap,
     from kescl.usd import export_material, table_paths, write_tables
 
     out = Path(output)
+    package = out.suffix.lower() == ".usdz"     # the tables go inside it, not beside
+    if package and click.get_current_context().get_parameter_source("tables").name == "DEFAULT":
+        tables = "exr"                          # the default kinds a package can hold
     kinds = tuple(k.strip() for k in tables.split(",") if k.strip() and k.strip() != "none")
-    planned = table_paths(out.resolve().parent, out.stem, kinds)
+    planned = {} if package else table_paths(out.resolve().parent, out.stem, kinds)
     check_outputs([out, *planned.values()], [model_file], force=force)
     model = apply_grazing_cap(load_model(model_file), grazing_cap, model_file)
-    from kescl.usd import fit_surface
+    from kescl.usd import export_usdz, fit_surface
 
     fit = fit_surface(model)
-    with commit_together():                     # the layer and its tables appear together or not at all
-        paths = write_tables(model, out.resolve().parent, out.stem, kinds,
-                             aniso_shape=parse_shape(aniso_shape, 4, "an anisotropic table"),
-                             show_progress=True)
-        export_material(model, out, paths, tint, model_path=model_file, name=name, fit=fit)
+    shape = parse_shape(aniso_shape, 4, "an anisotropic table")
+    if package:
+        export_usdz(model, out, kinds, tint, model_path=model_file, name=name, fit=fit,
+                    aniso_shape=shape, show_progress=True)
+        # USD's notation for a file inside a package
+        paths = {k: f"{out}[{p.name}]" for k, p in table_paths(Path("."), out.stem, kinds).items()}
+    else:
+        with commit_together():                 # the layer and its tables appear together or not at all
+            paths = write_tables(model, out.resolve().parent, out.stem, kinds, aniso_shape=shape,
+                                 show_progress=True)
+            export_material(model, out, paths, tint, model_path=model_file, name=name, fit=fit)
     if fit.warning():
         click.echo(f"kescl: warning: {fit.warning()}", err=True)
     m = fit.metrics

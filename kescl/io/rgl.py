@@ -396,6 +396,14 @@ def read_rgl(path: str | os.PathLike) -> RglBRDF:
         raise KesclError(f"{path}: the theta_i and phi_i nodes must increase.")
     if np.any(fields["sigma"] <= 0):
         raise KesclError(f"{path}: field 'sigma' has zero projected areas; it is damaged.")
+    if fields["jacobian"].size != 1 or fields["description"].dtype != np.uint8:
+        raise KesclError(f"{path}: field 'jacobian' must be one uint8 and 'description' uint8 text.")
+    if n_phi > 2:  # Mitsuba folds a wedge of phi_i by its reduction, and knows 2 and 4 only
+        span = float(fields["phi_i"][-1] - fields["phi_i"][0])
+        if round(2 * np.pi / span) not in (1, 2, 4) or not np.isclose(2 * np.pi / span,
+                                                                      round(2 * np.pi / span), rtol=1e-3):
+            raise KesclError(f"{path}: the phi_i nodes span {np.degrees(span):.6g} degrees; an RGL file's "
+                             "span 360, 180 or 90 degrees (Mitsuba's symmetry reduction 1, 2 or 4).")
     try:
         return RglBRDF(fields, str(path))
     except KesclError as exc:

@@ -25,6 +25,7 @@ DTYPES = {1: np.uint8, 2: np.int8, 3: np.uint16, 4: np.int16, 5: np.uint32, 6: n
 CODES = {np.dtype(t): c for c, t in DTYPES.items()}
 MAX_FIELDS = 64
 MAX_ELEMENTS = 1 << 28  # per field; an RGL file is tens of MB
+MAX_DATA_BYTES = 1 << 27  # all fields together (128 MiB): the reader holds about three times this
 
 
 def read_tensor_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -42,7 +43,7 @@ def read_tensor_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
         if not 1 <= n_fields <= MAX_FIELDS:
             raise KesclError(f"{path}: the header declares {n_fields} fields; a tensor file kescl "
                              f"reads has 1 to {MAX_FIELDS}.")
-        fields = {}
+        fields, total = {}, 0
         for k in range(n_fields):
             raw = fh.read(2)
             if len(raw) < 2:
@@ -68,6 +69,11 @@ def read_tensor_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
                 raise KesclError(f"{path}: field '{name}' (shape {shape}) does not fit in the file "
                                  f"({size:,} bytes); it is truncated or damaged.")
             fields[name] = (offset, DTYPES[code], shape)
+            total += nbytes
+            if total > MAX_DATA_BYTES:
+                raise KesclError(f"{path}: the fields hold more than {MAX_DATA_BYTES >> 20} MiB (field "
+                                 f"'{name}' has shape {shape}), the most kescl reads from a tensor file; "
+                                 "it is damaged or not an RGL material.")
     out = {}
     for name, (offset, dtype, shape) in fields.items():
         out[name] = np.fromfile(path, dtype=np.dtype(dtype).newbyteorder("<"), count=math.prod(shape),

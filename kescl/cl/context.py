@@ -69,18 +69,23 @@ def kernel_source(name: str) -> str:
     return resource_dir("kescl.kernels", "kernels").joinpath(name).read_text()
 
 
-def program_for(model, double: bool, *, specialise: bool, extra: tuple[str, ...] = ()):
+def program_for(model, double: bool, *, specialise: bool, extra: tuple[str, ...] = (),
+                choices: dict | None = None):
     """The compiled program of a model or a table: its headers, kernel file, drivers.cl, then ``extra``.
 
     The caller chooses. specialise=True: a program for this one parameter set,
     whose ``kernel_defines`` switch off the terms those parameters leave at zero
     (kes without the four-leaf term when a = 0): a table, a render. False: the
     general program that serves every parameter value, for a fit, whose
-    parameters change between calls (a class may be given then).
+    parameters change between calls (a class may be given then); ``choices`` (a fit's
+    parameters, whose choices it never changes) then leave out what those choices do not use.
     """
     if specialise and isinstance(model, type):
         raise TypeError("a specialised program is built for a model instance, not a class")
-    defines = tuple(getattr(model, "kernel_defines", ())) if specialise else ()
+    if specialise:
+        defines = tuple(getattr(model, "kernel_defines", ()))
+    else:
+        defines = tuple(model.choice_defines(choices)) if choices is not None else ()
     return build_program((*model.kernel_headers, model.kernel_file, "drivers.cl", *extra), double, defines)
 
 

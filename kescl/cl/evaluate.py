@@ -15,14 +15,16 @@ class DirectionEvaluator:
     is uploaded per call, and the same compiled program serves every iteration.
     """
 
-    def __init__(self, model_cls: type[Model], wi: np.ndarray, wo: np.ndarray, double: bool = True):
+    def __init__(self, model_cls: type[Model], wi: np.ndarray, wo: np.ndarray, double: bool = True,
+                 choices: dict | None = None):
         import pyopencl as cl
 
         self.dtype = np.float64 if double else np.float32
         self.n = len(wi)
         ctx = get_context()
         mf = cl.mem_flags
-        self._prog = program_for(model_cls, double, specialise=False)  # one program, every iteration
+        # one program for every iteration, without what the (fixed) choices leave out
+        self._prog = program_for(model_cls, double, specialise=False, choices=choices)
         self._kernel = cl.Kernel(self._prog, "eval_dirs")
         to_dev = lambda a: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
                                      hostbuf=np.ascontiguousarray(a, dtype=self.dtype))
@@ -50,5 +52,5 @@ def evaluate(model: Model, wi: np.ndarray, wo: np.ndarray, precision: str = "flo
     """BRDF (N, 3) in 1/sr from the model's OpenCL kernel at unit direction pairs (N, 3)."""
     wi = np.asarray(wi, dtype=np.float64).reshape(-1, 3)
     wo = np.asarray(wo, dtype=np.float64).reshape(-1, 3)
-    ev = DirectionEvaluator(type(model), wi, wo, double=(precision == "float64"))
+    ev = DirectionEvaluator(type(model), wi, wo, double=(precision == "float64"), choices=model.params)
     return ev(model.pack())

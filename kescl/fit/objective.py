@@ -32,7 +32,8 @@ class Objective:
 
         self.space = space
         self.loss = loss.prepare(samples.value, samples.wi[:, 2])
-        self.evaluator = DirectionEvaluator(space.model_cls, samples.wi, samples.wo, double=True)
+        self.evaluator = DirectionEvaluator(space.model_cls, samples.wi, samples.wo, double=True,
+                                            choices=space.fixed)
         self.evaluations = 0
         self.best_loss = math.inf
         self.best_x: np.ndarray | None = None

@@ -100,6 +100,12 @@ class Model:
     def _check_joint(self, params: dict) -> None:
         """Constraints between parameters (override)."""
 
+    @classmethod
+    def choice_defines(cls, params: dict) -> tuple[str, ...]:
+        """Kernel switches fixed by the choices alone (a choice absent from ``params`` takes its
+        default): a fit's general program may use them, since no fit changes a choice (override)."""
+        return ()
+
     def with_params(self, **changes) -> "Model":
         merged = {**self.to_dict()["params"], **changes}
         return type(self)(merged, source=self.source)

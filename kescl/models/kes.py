@@ -323,22 +323,77 @@ def hemisphere_rule(curves: KesCurves, period: float = math.pi):
     return th[:, None], ps[None, :], (wt * np.sin(th))[:, None] * wp[None, :]
 
 
+LEAF_PARAMS = ("correction_a", "correction_b", "correction_c")
+SHAPE_PARAMS = ("theta_h_step_deg", *CURVE_NAMES, "pole_cap", "tail_efold_deg")  # rho apart from the leaf
+
+
+def _key(params: dict, names) -> tuple:
+    return tuple((n, params[n].tobytes() if isinstance(params[n], np.ndarray) else params[n]) for n in names)
+
+
+def _params_of(key: tuple) -> dict:
+    return {n: (np.frombuffer(v) if isinstance(v, bytes) else v) for n, v in key}
+
+
 def _distribution_key(params: dict) -> tuple:
     """What rho(theta_h, psi) depends on (not diffuse, specular or eta), hashable."""
-    return tuple((n, params[n].tobytes() if isinstance(params[n], np.ndarray) else params[n])
-                 for n in ("theta_h_step_deg", *CURVE_NAMES, "correction_a", "correction_b",
-                           "correction_c", "pole_cap", "tail_efold_deg"))
+    return _key(params, (*SHAPE_PARAMS, *LEAF_PARAMS))
+
+
+@lru_cache(maxsize=64)
+def _curves(key: tuple) -> KesCurves:
+    return KesCurves(_params_of(key))
+
+
+def curves_of(params: dict) -> KesCurves:
+    """The (shared, read-only) KesCurves of a parameter set, built once per distribution."""
+    return _curves(_distribution_key(params))
+
+
+class _LeafSplit:
+    """Integrals of rho over a hemisphere rule, split at the four-leaf factor.
+
+    rho = L / inv (KesCurves.rho_at) with L = 1 + a g(theta_h) h(psi), g = (1 - beta) v_b,
+    h = |sin 4 psi|^c: a sum of rho times a weight w over the rule is
+    sum(w / inv) + a g . (w / inv) . h. The first and the matrix w / inv depend on the
+    curves, step, pole cap and tail alone, so they are kept while a fit moves a, b and c,
+    which then cost one matrix-vector product instead of the whole rule (and the same
+    sum, reordered).
+    """
+
+    def __init__(self, shape_key: tuple, period: float):
+        cv = KesCurves({**_params_of(shape_key), "correction_a": 0.0, "correction_b": 1.0,
+                        "correction_c": 1.0})
+        T, P, self.weight = hemisphere_rule(cv, period)
+        self.theta, self.psi = T[:, 0], P[0]
+        st = np.sin(T)
+        self.plain = cv.rho_at(T, st * np.cos(P), st * np.sin(P))          # rho without the leaf
+        x = np.minimum(np.sin(self.theta) ** 2 / cv.r2_blend, 1.0)
+        self.keep = 1.0 - (1.0 - x) ** 2                                    # 1 - beta
+        c, s = np.cos(self.psi), np.sin(self.psi)
+        self.sin4 = np.abs(4.0 * c * s * (c - s) * (c + s))
+        self.locate = cv._locate(self.theta)
+
+    def g(self, cv: KesCurves) -> np.ndarray:
+        return self.keep * bernstein(cv.leaf_coef, *self.locate)
+
+
+@lru_cache(maxsize=16)
+def _z_split(shape_key: tuple) -> tuple:
+    split = _LeafSplit(shape_key, math.pi)
+    mass = split.plain * np.cos(split.theta)[:, None] * split.weight
+    return split, mass, float(mass.sum())
 
 
 @lru_cache(maxsize=256)
 def _normalisation(key: tuple) -> float:
-    # A fit changes diffuse, specular and eta far more often than the curves:
-    # Z is computed once per distribution.
-    params = {n: (np.frombuffer(v) if isinstance(v, bytes) else v) for n, v in key}
-    cv = KesCurves(params)
-    T, P, W = hemisphere_rule(cv)
-    rho = cv.rho_at(T, np.sin(T) * np.cos(P), np.sin(T) * np.sin(P))
-    return float(2.0 * np.sum(rho * np.cos(T) * W))  # psi over [0, pi): x2 by the period
+    # A fit changes diffuse, specular and eta far more often than the curves, and the
+    # four-leaf parameters without them: the leafless part of the rule is kept (_LeafSplit).
+    cv = _curves(key)
+    split, mass, plain = _z_split(key[: len(SHAPE_PARAMS)])
+    if cv.a == 0.0:
+        return 2.0 * plain
+    return float(2.0 * (plain + cv.a * (split.g(cv) @ (mass @ split.sin4 ** cv.c))))  # psi over [0, pi): x2
 
 
 def normalisation(params: dict) -> float:
@@ -346,26 +401,56 @@ def normalisation(params: dict) -> float:
     return _normalisation(_distribution_key(params))
 
 
+def _mask_directions() -> np.ndarray:
+    th = np.arccos(np.linspace(1.0, 0.0, MASK_NT))[:, None]
+    ph = (np.arange(MASK_NP) * (math.pi / MASK_NP))[None, :]
+    return np.stack(np.broadcast_arrays(np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)),
+                    -1).reshape(-1, 3)
+
+
+@lru_cache(maxsize=2)  # ~70 MB each for a 126 x 960 rule
+def _backfacing_split(shape_key: tuple) -> tuple:
+    """The Smith table's sums over the rule (full turn of psi) without the leaf factor:
+    B0(w) = sum over m of max(-w.m, 0) rho0(m) dm, and R[theta, w, j], the same sum over one
+    theta_h row and the psi points where |sin 4 psi| takes its j-th value (the rule repeats
+    itself in every octant, mirrored, so there are few), which the leaf factor weights by
+    g(theta) a |sin 4 psi_j|^c."""
+    split = _LeafSplit(shape_key, 2.0 * math.pi)
+    mass = split.plain * split.weight                                       # (theta, psi)
+    # points that together hold under 1e-14 of the leafless mass cannot matter (B <= that mass, and
+    # the leaf factor is at most 21); rows holding none of it are skipped, most of a narrow lobe's
+    mass = np.where(mass > 1e-14 * mass.sum() / mass.size, mass, 0.0)
+    rows = np.nonzero(mass.any(axis=1))[0]
+    values, inverse = np.unique(np.round(split.sin4, 12), return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    starts = np.searchsorted(inverse[order], np.arange(values.size))
+    sin4 = np.array([split.sin4[inverse == j].mean() for j in range(values.size)])
+    w = -_mask_directions()
+    st, ct = np.sin(split.theta), np.cos(split.theta)
+    cp, sp, mass = np.cos(split.psi[order]), np.sin(split.psi[order]), mass[:, order]  # by class
+    part = np.empty((rows.size, w.shape[0], values.size))
+    back = np.empty((w.shape[0], cp.size))
+    for k, r in enumerate(rows):
+        m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])          # (3, psi)
+        np.matmul(w, m, out=back)                                                # -w.m
+        np.maximum(back, 0.0, out=back)
+        np.multiply(back, mass[r], out=back)
+        part[k] = np.add.reduceat(back, starts, axis=1)
+    return split, rows, part, part.sum(axis=(0, 2)), sin4
+
+
 @lru_cache(maxsize=256)
 def _backfacing_table(key: tuple) -> np.ndarray:
     # Like Z, once per distribution (it depends on nothing else), by the same rule over the full
-    # turn of psi (max(-w.m, 0) is not pi-periodic), with D normalised by the cached Z.
-    params = {n: (np.frombuffer(v) if isinstance(v, bytes) else v) for n, v in key}
-    cv = KesCurves(params)
-    T, P, W = hemisphere_rule(cv, 2.0 * math.pi)
-    st = np.sin(T)
-    m = np.stack(np.broadcast_arrays(st * np.cos(P), st * np.sin(P), np.cos(T)), -1).reshape(-1, 3)
-    d_omega = (cv.rho_at(T, st * np.cos(P), st * np.sin(P)) * W).ravel() / _normalisation(key)
-    # points that together hold under 1e-14 of D's mass cannot matter (B <= that mass); a
-    # narrow lobe leaves most of the rule's points out, which is most of the cost
-    keep = d_omega > 1e-14 * d_omega.sum() / d_omega.size
-    m, d_omega = m[keep], d_omega[keep]
-    th = np.arccos(np.linspace(1.0, 0.0, MASK_NT))[:, None]
-    ph = (np.arange(MASK_NP) * (math.pi / MASK_NP))[None, :]
-    w = np.stack(np.broadcast_arrays(np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)),
-                 -1).reshape(-1, 3)
-    out = np.concatenate([np.maximum(-(chunk @ m.T), 0.0) @ d_omega for chunk in np.array_split(w, 32)])
-    out = out.reshape(MASK_NT, MASK_NP)
+    # turn of psi (max(-w.m, 0) is not pi-periodic), with D normalised by the cached Z; a fit that
+    # moves only a, b and c reuses the leafless sums.
+    cv = _curves(key)
+    split, rows, part, plain, sin4 = _backfacing_split(key[: len(SHAPE_PARAMS)])
+    out = plain.copy()
+    if cv.a != 0.0 and rows.size:
+        g = split.g(cv)[rows]
+        out += cv.a * ((g @ part.reshape(rows.size, -1)).reshape(part.shape[1:]) @ sin4 ** cv.c)
+    out = out.reshape(MASK_NT, MASK_NP) / _normalisation(key)
     out[0] = 0.0  # the normal sees no back-facing facet
     return np.concatenate([out, out[:, :1]], axis=1)  # wrap column: phi = pi is phi = 0
 
@@ -416,9 +501,9 @@ class _KesBase(Model):
             raise KesclError(f"{self.source}: the KES curves reach beyond theta_h = 90 degrees; "
                              "drop nodes or reduce theta_h_step_deg.")
 
-    @cached_property
+    @property
     def curves(self) -> KesCurves:
-        return KesCurves(self.params)
+        return curves_of(self.params)
 
     @property
     def mirror_symmetric(self) -> bool:
@@ -519,10 +604,15 @@ class KesMicrofacet(_KesBase):
         """The Smith table B(theta, phi) (zeros for V-cavity masking, which reads none)."""
         return backfacing_area(self.params) if self.smith else np.zeros((MASK_NT, MASK_NP + 1))
 
+    @classmethod
+    def choice_defines(cls, params: dict) -> tuple[str, ...]:
+        # the masking not chosen is left out (of a fit's program too: it computed both)
+        smith = params.get("masking", DEFAULT_MASKING) == "smith"
+        return ("KES_NO_VCAVITY" if smith else "KES_NO_SMITH",)
+
     @property
     def kernel_defines(self) -> tuple[str, ...]:
-        # the masking not chosen is left out of a specialised program
-        return (*super().kernel_defines, "KES_NO_VCAVITY" if self.smith else "KES_NO_SMITH")
+        return (*super().kernel_defines, *self.choice_defines(self.params))
 
     def pack(self) -> np.ndarray:
         p = self._pack(self.z, self.params["eta"], DEN_FLOOR)

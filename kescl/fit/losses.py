@@ -87,7 +87,9 @@ class PreparedLoss:
         np.subtract(r, self.target, out=r)
         flat = r.ravel()
         if self.robust is None:
-            return float(np.dot(flat, flat)) / self.m
+            # einsum, not np.dot: BLAS's threads wake up beside the OpenCL device's, which are still
+            # spinning after the kernel, and a dot of 100k values took 12-47 ms instead of 0.3
+            return float(np.einsum("i,i->", flat, flat)) / self.m
         return float(np.sum(robust_rho(flat, self.robust, self.robust_scale))) / self.m
 
 

@@ -178,8 +178,10 @@ def test_losses_follow_their_formulas():
     x = m * ci[:, None]
     x = np.maximum(x, 1e-3 * x.mean())
     s = 0.2 * x / (1 + x)
+    e = 1e-3 * np.mean(m * ci[:, None])
     want = {
         "log": np.mean(r ** 2),
+        "logrel": np.mean((np.log(e + f * ci[:, None]) - np.log(e + m * ci[:, None])) ** 2),
         "l2": np.mean((f - m) ** 2),
         "rel": np.mean(((f - m) / np.maximum(m, 1e-3 * m.mean())) ** 2),
         "cauchy": np.mean(s * s * np.log(1 + (r / s) ** 2)),

@@ -10,7 +10,7 @@ import click
 from kescl.cli.base import force_option, main
 from kescl.errors import KesclError
 
-LOSS_CHOICES = ("log", "l2", "rel", "cauchy", "huber")
+LOSS_CHOICES = ("log", "logrel", "l2", "rel", "cauchy", "huber")
 
 
 def _parse_fix(items) -> dict:
@@ -38,7 +38,8 @@ def fit_options(f):
                      help="GLOBAL+LOCAL or LOCAL, e.g. GN_CRS2_LM+LN_BOBYQA (default), G_MLSL_LDS+LN_SBPLX, "
                           "GN_DIRECT_L+LD_LBFGS, LN_BOBYQA."),
         click.option("--loss", type=click.Choice(LOSS_CHOICES), default="log", show_default=True,
-                     help="log: cosine-weighted log, l2: plain L2, rel: relative L2, cauchy/huber: the log "
+                     help="log: cosine-weighted log, logrel: the same with its offset at 1e-3 of the mean "
+                          "reading (the diffuse floor counts relatively, as in the scores), l2: plain L2, rel: relative L2, cauchy/huber: the log "
                           "residual under a robust loss, for captures with outliers (formats/losses.md)."),
         click.option("--seed", "rng_seed", type=int, default=0, show_default=True,
                      help="Random seed of the global stage and extra starts."),

@@ -37,19 +37,24 @@ class Loss:
     name: str
     formula: str
     robust: str | None = None   # "cauchy" or "huber": rho applied to the log residual
+    floor_fraction: float | None = None   # log of x + this x mean(x) instead of 1 + x (x = m cos theta_i)
 
     def prepare(self, measured: np.ndarray, cos_i: np.ndarray) -> "PreparedLoss":
         """Precompute what does not change between evaluations (the measurement's transform)."""
         measured = np.asarray(measured, dtype=np.float64)
         cos_i = np.asarray(cos_i, dtype=np.float64).reshape(-1, 1)
-        if self.name == "log" or self.robust:
+        if self.name == "log" or self.robust or self.floor_fraction:
             scale = np.broadcast_to(np.maximum(cos_i, 0.0), measured.shape).copy()
         elif self.name == "l2":
             scale = np.ones_like(measured)
         else:  # rel
             floor = REL_FLOOR_FRACTION * float(measured.mean())
             scale = 1.0 / np.maximum(measured, floor)
-        prepared = PreparedLoss(self, scale, measured)
+        # logrel: the log's offset at the scores' floor (a fraction of the mean reading), so a
+        # diffuse floor of 0.01 /sr counts in relative terms as the peak does; ln(1 + x) counts
+        # readings below ~0.1 /sr as absolute errors and fits drove the diffuse to 0.
+        offset = (self.floor_fraction * float(np.mean(measured * scale)) if self.floor_fraction else 1.0)
+        prepared = PreparedLoss(self, scale, measured, offset)
         if self.robust:
             x = measured * scale
             x = np.maximum(x, REL_FLOOR_FRACTION * float(x.mean()))
@@ -60,10 +65,11 @@ class Loss:
 class PreparedLoss:
     """One loss bound to one set of measurements: residuals and loss of model values (N, 3)."""
 
-    def __init__(self, loss: Loss, scale: np.ndarray, measured: np.ndarray):
+    def __init__(self, loss: Loss, scale: np.ndarray, measured: np.ndarray, offset: float = 1.0):
         self.loss = loss
         self.scale = scale
-        self.log = loss.name == "log" or loss.robust is not None
+        self.offset = offset
+        self.log = loss.name == "log" or loss.robust is not None or loss.floor_fraction is not None
         self.robust = loss.robust
         self.target = self._transform(measured)
         self.m = measured.size
@@ -74,7 +80,7 @@ class PreparedLoss:
         if self.log:
             # log(1 + x) rather than log1p: NumPy vectorises log and not log1p (5x here);
             # x >= 0, so the absolute error of the result stays at rounding level.
-            np.add(out, 1.0, out=out)
+            np.add(out, self.offset, out=out)
             np.log(out, out=out)
         return out
 
@@ -103,6 +109,8 @@ def robust_rho(r: np.ndarray, kind: str, s) -> np.ndarray:
 
 LOSSES: dict[str, Loss] = {
     "log": Loss("log", "mean over samples and channels of (ln(1 + f cos theta_i) - ln(1 + m cos theta_i))^2"),
+    "logrel": Loss("logrel", "mean over samples and channels of (ln(e + f cos theta_i) - ln(e + m cos theta_i))^2, "
+                   f"e = {REL_FLOOR_FRACTION:g} mean(m cos theta_i)", floor_fraction=REL_FLOOR_FRACTION),
     "l2": Loss("l2", "mean over samples and channels of (f - m)^2"),
     "rel": Loss("rel", "mean over samples and channels of ((f - m) / max(m, 1e-3 mean(m)))^2"),
     "cauchy": Loss("cauchy", "mean over samples and channels of s^2 ln(1 + (r / s)^2), r = ln(1 + f cos theta_i) "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -24,26 +25,36 @@ FRESNEL_MIN_THETA_D_SPAN_DEG = 5.0   # below this the Fresnel index only rescale
 LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to inform the four-leaf correction
 # Seed mode takes the diffuse out of the curves by alternation: fit with the curves built at a
 # diffuse d, rebuild them at the next d, refit (local, from the last result) until the fitted
-# channel-mean diffuse g(d) and d agree within SEED_DIFFUSE_TOL. The next d is the secant step on
-# g(d) - d (plain iteration d <- g(d) closed the gap by only ~0.4x a round: 8 rounds on the
-# diffuse satin of tests/test_fit_seed.py; the secant needs 3-4). Rebuilding the curves inside every
-# evaluation (the same fixed point, one optimisation) cost a new normalisation of kes-microfacet's
-# distribution per evaluation: 0.7 s -> 140 s for 116 samples on the loaded 2-core machine.
+# channel-mean diffuse g(d) and d agree within SEED_DIFFUSE_TOL. The first d is the largest the
+# specular plane allows (SpecularSeed.max_diffuse), not 0: at d = 0 the curves carry the floor,
+# the fit needs no diffuse and g(0) = 0 is a fixed point it never leaves (every seed-mode fit of
+# kes-microfacet on specular-plus ended with diffuse 0). From above, g(d) < d and the rounds step
+# down to the largest fixed point, by secant steps kept inside the bracket the rounds have found
+# (plain iteration d <- g(d) closed the gap by only ~0.4x a round; the secant needs 3-5).
+# Rebuilding the curves inside every evaluation (the same fixed point, one optimisation) cost a
+# new normalisation of kes-microfacet's distribution per evaluation: 0.7 s -> 140 s for 116
+# samples on the loaded 2-core machine.
 SEED_DIFFUSE_ROUNDS = 8
 SEED_DIFFUSE_TOL = 1e-4
 
 
-def _next_diffuse(rounds: list[dict]) -> float:
-    """Secant step toward g(d) = d from the last two rounds (plain iteration after the first)."""
-    d1, g1 = rounds[-1]["curves_built_at_diffuse"], rounds[-1]["fitted_diffuse"]
-    if len(rounds) < 2:
-        return g1
-    d0, g0 = rounds[-2]["curves_built_at_diffuse"], rounds[-2]["fitted_diffuse"]
-    h0, h1 = g0 - d0, g1 - d1
-    if h1 == h0 or d1 == d0:
-        return g1
-    step = d1 - h1 * (d1 - d0) / (h1 - h0)
-    return float(min(max(step, 0.0), 1.0)) if math.isfinite(step) else g1
+def _next_diffuse(rounds: list[dict], top: float) -> float | None:
+    """The next d toward the largest root of g(d) - d: a secant step inside the bracket so far.
+
+    None where the first round, at the top, already fits at least that diffuse: the data want all
+    the diffuse the plane allows, and the curves can give no more.
+    """
+    ds = [r["curves_built_at_diffuse"] for r in rounds]
+    hs = [r["fitted_diffuse"] - r["curves_built_at_diffuse"] for r in rounds]
+    if ds[-1] >= top and hs[-1] >= 0.0:
+        return None
+    hi = min([d for d, h in zip(ds, hs) if h < 0], default=max(ds))      # g(d) < d: the root lies below
+    lo = max([d for d, h in zip(ds, hs) if h >= 0 and d < hi], default=0.0)  # g(0) >= 0 always
+    d1, h1 = ds[-1], hs[-1]
+    step = d1 + h1                                   # plain iteration after the first round
+    if len(rounds) >= 2 and hs[-2] != h1 and ds[-2] != d1:
+        step = d1 - h1 * (d1 - ds[-2]) / (h1 - hs[-2])
+    return float(step) if math.isfinite(step) and lo < step < hi else 0.5 * (lo + hi)
 
 
 def seeded_models() -> list[str]:
@@ -70,6 +81,43 @@ def _held_by_data(cls, samples, free: list[str]) -> dict:
                     held[c] = ("every sample lies on the four measured orientations, where the "
                                "four-leaf correction vanishes")
     return held
+
+
+def _choices_to_try(cls, samples, init: Model | None) -> tuple[dict, dict]:
+    """The model's choices (e.g. masking) the fit tries, each value in turn, and those held with why.
+
+    A choice changes the lobe's theta_d dependence (masking, like Fresnel, is a function of the
+    angles to the half vector), so it is tried where the Fresnel index is fitted: where the
+    samples' theta_d spreads. On the specular plane alone (theta_d = 45 for every sample) the
+    start's value holds, and the provenance says so.
+    """
+    if not cls.choices:
+        return {}, {}
+    span = float(np.ptp(sample_angles(samples.wi, samples.wo)["theta_d"]))
+    if span >= FRESNEL_MIN_THETA_D_SPAN_DEG:
+        return {c.name: c.choices for c in cls.choices}, {}
+    start = init.params if init is not None else {c.name: c.default for c in cls.choices}
+    return {}, {c.name: (f"'{start[c.name]}' (the samples' theta_d span less than "
+                         f"{FRESNEL_MIN_THETA_D_SPAN_DEG:g} degrees cannot tell the choices apart)")
+                for c in cls.choices}
+
+
+def _top_diffuse(cls, seed: SpecularSeed) -> float:
+    """The largest channel-mean diffuse the specular plane allows, within the schema and the budget."""
+    top = min(seed.max_diffuse(), {p.name: p for p in cls.schema}[cls.diffuse_param].hi)
+    if cls.energy_budget and cls.energy_budget[1] == cls.diffuse_param:
+        top = min(top, 0.5 * cls.energy_budget[2])  # leave the specular part room in the budget
+    return top
+
+
+def _start_at_top_diffuse(cls, params: dict, seed: SpecularSeed, fix: dict) -> None:
+    """Start seed mode's alternation at the largest diffuse the specular plane allows."""
+    top = _top_diffuse(cls, seed)
+    if cls.energy_budget and cls.energy_budget[1] == cls.diffuse_param:
+        name, _, total = cls.energy_budget
+        if name not in fix:
+            params[name] = np.minimum(np.asarray(params[name], dtype=np.float64), total - top).tolist()
+    params[cls.diffuse_param] = [top] * 3
 
 
 def _start_params(cls, init: Model | None, fix: dict) -> dict:
@@ -104,6 +152,8 @@ class FitProblem:
     optimizer: free_mode.Optimizer
     seed_report: dict | None
     seed: SpecularSeed | None = None     # seed mode: the curves follow the fitted diffuse
+    choose: dict | None = None           # choice name -> the values the fit tries (lowest loss kept)
+    choices_held: dict | None = None     # choice name -> the value that holds and why
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
@@ -140,10 +190,13 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
                 raise
             raise KesclError(f"free mode for {model_name} starts from curves it could not build ({exc}) "
                              f"Give a specular capture, or --init a model file.") from None
+        alternate = mode == "seed" and cls.diffuse_param and cls.diffuse_param not in fix
+        if alternate and init is None:                  # from the top (see SEED_DIFFUSE_ROUNDS)
+            _start_at_top_diffuse(cls, params, seed, fix)
         diffuse0 = float(np.mean(params[cls.diffuse_param])) if cls.diffuse_param else 0.0
         params.update(seed.curves(diffuse0))
         seed_report = seed.report(diffuse0)
-        if not (mode == "seed" and cls.diffuse_param and cls.diffuse_param not in fix):
+        if not alternate:
             seed = None                                 # curves stay as built (free mode, or a fixed diffuse)
     params = cls(params, source="the fit's starting point").to_dict()["params"]
 
@@ -168,8 +221,38 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
     if 3 * samples.n <= coords:
         raise KesclError(f"{samples.n} sample(s) cannot determine {coords} free coordinates of "
                          f"'{model_name}'; give more samples or --fix some parameters.")
+    choose, choices_held = _choices_to_try(cls, samples, init)
     return FitProblem(cls, mode, samples, params, free_names, held, fix, per_channel, loss, loss_fn, opt,
-                      seed_report, seed)
+                      seed_report, seed, choose, choices_held)
+
+
+def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) -> dict:
+    """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one."""
+    opt, rounds, evaluations, refused, stages = p.optimizer, [], 0, 0, []
+    built_at = float(np.mean(params[p.cls.diffuse_param])) if p.seed is not None else None
+    for r in range(SEED_DIFFUSE_ROUNDS if p.seed is not None else 1):
+        result = free_mode.optimise(p.cls, params, p.free, p.samples, p.loss, opt, seed=seed,
+                                    rgb_per_channel=p.per_channel, max_time=max_time,  # since t0
+                                    on_eval=lambda n: bar.update(1), t0=t0)
+        evaluations += result["evaluations"]
+        refused += result["refused"]
+        stages += [{**st, "round": r + 1} for st in result["stages"]] if p.seed is not None else result["stages"]
+        if p.seed is None:
+            break
+        fitted = float(np.mean(result["params"][p.cls.diffuse_param]))
+        rounds.append({"curves_built_at_diffuse": built_at, "fitted_diffuse": fitted,
+                       "loss": result["loss"]})
+        if (abs(fitted - built_at) <= SEED_DIFFUSE_TOL or r + 1 == SEED_DIFFUSE_ROUNDS
+                or (max_time is not None and time.perf_counter() - t0 > max_time)):
+            break                                   # the result's curves are those built at built_at
+        next_at = _next_diffuse(rounds, _top_diffuse(p.cls, p.seed))
+        if next_at is None:
+            break
+        built_at = next_at
+        params = {**result["params"], **p.seed.curves(built_at)}
+        opt = free_mode.Optimizer(None, opt.local_alg, 1)   # the basin is found: polish from there
+    return {"result": result, "rounds": rounds, "built_at": built_at, "evaluations": evaluations,
+            "refused": refused, "stages": stages}
 
 
 def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time: float | None = None,
@@ -180,29 +263,21 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     t0 = time.perf_counter() if t0 is None else t0
     p = problem
     bar = progress_bar(None, desc=f"fit {p.cls.name}", unit="eval", enabled=progress)
-    params, opt, rounds, evaluations, refused, stages = p.params, p.optimizer, [], 0, 0, []
-    built_at = float(np.mean(p.params[p.cls.diffuse_param])) if p.seed is not None else None
+    names = list(p.choose or {})
+    tried, best = [], None
     try:
-        for r in range(SEED_DIFFUSE_ROUNDS if p.seed is not None else 1):
-            result = free_mode.optimise(p.cls, params, p.free, p.samples, p.loss, opt, seed=seed,
-                                        rgb_per_channel=p.per_channel, max_time=max_time,  # since t0
-                                        on_eval=lambda n: bar.update(1), t0=t0)
-            evaluations += result["evaluations"]
-            refused += result["refused"]
-            stages += [{**st, "round": r + 1} for st in result["stages"]] if p.seed is not None else result["stages"]
-            if p.seed is None:
-                break
-            fitted = float(np.mean(result["params"][p.cls.diffuse_param]))
-            rounds.append({"curves_built_at_diffuse": built_at, "fitted_diffuse": fitted,
-                           "loss": result["loss"]})
-            if (abs(fitted - built_at) <= SEED_DIFFUSE_TOL or r + 1 == SEED_DIFFUSE_ROUNDS
-                    or (max_time is not None and time.perf_counter() - t0 > max_time)):
-                break                                   # the result's curves are those built at built_at
-            built_at = _next_diffuse(rounds)
-            params = {**result["params"], **p.seed.curves(built_at)}
-            opt = free_mode.Optimizer(None, opt.local_alg, 1)   # the basin is found: polish from there
+        for values in itertools.product(*(p.choose[n] for n in names)):
+            start = {**p.params, **dict(zip(names, values))}
+            run = _optimise_rounds(p, start, seed, bar, max_time, t0)
+            tried.append((dict(zip(names, values)), run))
+            if best is None or run["result"]["loss"] < best["result"]["loss"]:
+                best = run
     finally:
         bar.close()
+    result, rounds, built_at = best["result"], best["rounds"], best["built_at"]
+    evaluations = sum(r["evaluations"] for _, r in tried)
+    refused = sum(r["refused"] for _, r in tried)
+    stages = [{**st, **choice} for choice, r in tried for st in r["stages"]]
     result = {**result, "evaluations": evaluations, "refused": refused, "stages": stages}
     model = _checked_model(p.cls, result["params"])
     wall = time.perf_counter() - t0
@@ -228,11 +303,13 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         "rgb": "per channel" if p.per_channel else "achromatic",
         "free": result["free"],
         "fixed": sorted(p.fix),
-        "held": p.held,
+        "held": {**p.held, **(p.choices_held or {})},
         "stages": result["stages"],
         "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err",
                                         "rms_decades", "floor", "per_orientation", "per_incidence")},
     }
+    if len(tried) > 1:     # the choices tried, each with its loss (the lowest kept)
+        fit["choices"] = [{**choice, "loss": r["result"]["loss"]} for choice, r in tried]
     if result["note"]:
         fit["note"] = result["note"]
     if p.seed is not None:   # the curves as written: built at the diffuse of the last round's start

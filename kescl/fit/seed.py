@@ -182,6 +182,11 @@ class SpecularSeed:
             out[name] = (nodes, np.maximum(rho, self.lo))
         return out
 
+    def max_diffuse(self) -> float:
+        """The largest channel-mean diffuse the specular plane allows: every node keeps SUBTRACT_KEEP."""
+        ratio = min(float(np.min(a / b)) for _, a, b, _ in self.per.values())
+        return max(math.pi * (1.0 - SUBTRACT_KEEP) * ratio, 0.0)
+
     def curves(self, diffuse: float = 0.0) -> dict:
         """The curves (float64 arrays) and the theta_h step as model params, for a channel-mean diffuse."""
         params = {self.step_name: self.step}

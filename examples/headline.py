@@ -4,6 +4,7 @@ capture of the same fabric.
 
     python examples/headline.py WORKDIR                      # every virtual fabric (~4 min each, 2 cores)
     python examples/headline.py WORKDIR --fabrics satin,dyed
+    python examples/headline.py WORKDIR --loss logrel        # every fit with that loss (default: log)
 
 It runs the kescl commands it prints (so the table is what a user gets), and
 writes WORKDIR/headline.md (the table BENCHMARKS.md quotes) and
@@ -67,7 +68,7 @@ def write_heldout_plan(path: Path) -> None:
                     f"{HELDOUT_STRIDE}th\n" + "".join("%g %g %g %g\n" % tuple(p) for p in poses.tolist()))
 
 
-def fabric_rows(kescl: str, fabric: str, work: Path) -> list[dict]:
+def fabric_rows(kescl: str, fabric: str, work: Path, loss: str = "log") -> list[dict]:
     work.mkdir(parents=True, exist_ok=True)
     sim = ["--port", "sim", "--sim-fabric", fabric]
     if not (work / "heldout.plan").exists():
@@ -85,11 +86,12 @@ def fabric_rows(kescl: str, fabric: str, work: Path) -> list[dict]:
             out = f"{model}.{label}.json"
             if (work / out).exists():
                 (work / out).unlink()          # always a fresh fit: the times are this run's
-            run([kescl, "fit", *inputs, "--model", model, "-o", out], work)
+            run([kescl, "fit", *inputs, "--model", model, "--loss", loss, "-o", out], work)
             score = json.loads(run([kescl, "score", out, "heldout.capture", "--json"], work))
             fit = json.loads((work / out).read_text())["provenance"]["fit"]
             rows.append({"fabric": fabric, "model": model, "training": label, "samples": fit["samples"],
-                         "mode": fit["mode"], "fit_s": fit["wall_s"], "evaluations": fit["evaluations"],
+                         "mode": fit["mode"], "loss": fit["loss"]["name"], "choices": fit.get("choices"),
+                         "fit_s": fit["wall_s"], "evaluations": fit["evaluations"],
                          "held": sorted(fit["held"]), "heldout_samples": score["samples"],
                          **{k: score[k] for k in ("median_rel_err", "p90_rel_err", "rms_decades", "floor",
                                                   "log_rmse", "rel_err")}})
@@ -131,6 +133,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("workdir", type=Path)
     ap.add_argument("--fabrics", default=",".join(FABRICS), help="Comma-separated virtual fabrics (default: all).")
+    ap.add_argument("--loss", default="log", help="The fitting loss of every fit (formats/losses.md; default log).")
     args = ap.parse_args()
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)
@@ -141,10 +144,11 @@ def main() -> None:
         sys.exit(f"headline: unknown fabric(s) {', '.join(unknown)}; choose from {', '.join(FABRICS)}.")
     all_rows, text = [], []
     for fabric in fabrics:
-        rows = fabric_rows(kescl, fabric, work / fabric)
+        rows = fabric_rows(kescl, fabric, work / fabric, args.loss)
         all_rows += rows
         text += [f"### {fabric}", "", f"Scored on {fabric}/heldout.capture ({rows[0]['heldout_samples']} samples; "
-                 f"relative errors over readings above {rows[0]['floor']:.2g} 1/sr).", "", *table(rows), "",
+                 f"relative errors over readings above {rows[0]['floor']:.2g} 1/sr); every fit with the "
+                 f"{args.loss} loss.", "", *table(rows), "",
                  *[f"- {v}" for v in verdicts(rows)], ""]
         (work / "headline.md").write_text("\n".join(text))
         (work / "headline.json").write_text(json.dumps(all_rows, indent=2) + "\n")

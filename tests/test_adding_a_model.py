@@ -4,8 +4,8 @@ The test writes a small model (a Lambertian term plus an anisotropic Gaussian
 in the half vector's slopes) as exactly those four files into a folder on
 KESCL_MODEL_PATH, changes nothing else, and sees every part of kescl that
 works on models pick it up: `kescl models`, the model-file schema, `kescl info`,
-the kernel against its float64 reference, tabulation, a free-mode fit and USD
-export. The commands run as real `kescl` processes with the variable set.
+the kernel against its float64 reference, tabulation, a free-mode fit, `eval`,
+`render` and USD export. The commands run as real `kescl` processes with the variable set.
 """
 
 import importlib.util
@@ -206,3 +206,23 @@ def test_a_model_module_that_does_not_load_is_one_sentence(tmp_path):
     out = kescl(tmp_path, "models")
     assert out.returncode != 0 and "Traceback" not in out.stderr
     assert str(tmp_path / "broken.py") in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_eval_and_render_draw_it(folder, model, tmp_path):
+    from PIL import Image
+
+    from kescl.geometry import angles_to_dirs
+
+    angles = np.array([[10.0, 0.0, 30.0, 180.0], [45.0, 30.0, 45.0, 210.0], [70.0, 100.0, 20.0, 300.0]])
+    csv = tmp_path / "dirs.csv"
+    csv.write_text("theta_i,phi_i,theta_o,phi_o\n" + "".join(",".join(map(str, a)) + "\n" for a in angles))
+    out = kescl(folder, "eval", folder / "slope-gauss.json", "--csv", csv)
+    assert out.returncode == 0, out.stderr
+    got = np.array([[float(v) for v in line.split(",")[4:]] for line in out.stdout.splitlines()[1:]])
+    want = model.reference(*angles_to_dirs(*np.radians(angles).T))
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    out = kescl(folder, "render", folder / "slope-gauss.json", "-o", tmp_path / "m.png", "--width", "32",
+                "--shape", "sphere")
+    assert out.returncode == 0, out.stderr
+    pixels = np.asarray(Image.open(tmp_path / "m.png"))
+    assert pixels.shape[:2] == (32, 32) and pixels[..., :3].std() > 10      # a lit sphere, not a blank

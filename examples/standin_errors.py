@@ -3,7 +3,8 @@
     python examples/standin_errors.py [--baseline OLD_USD_PY] [--reference model|capped]
 
 For each model: the stand-in kescl writes now (MaterialX standard_surface with the
-lobes the fit keeps, evaluated as MaterialX defines it) against one anisotropic GGX
+lobes the fit keeps, evaluated as MaterialX defines it; "OpenPBR" is the median
+error of the open_pbr_surface variant the layer maps those lobes onto) against one anisotropic GGX
 lobe plus sheen as an earlier kescl fitted it (--baseline: that version's
 kescl/usd.py, e.g. from `git show REV:kescl/usd.py`), all over kescl.standin's fit
 direction set, in kescl.standin.fit_metrics' terms. --reference capped fits and
@@ -77,7 +78,7 @@ def main() -> None:
     if args.reference == "capped":
         models = [(n, renderable(m, "auto")[0] if m.name in CAP_MODELS else m) for n, m in models]
     print(f"reference: {args.reference}")
-    print(f"{'model':<16} {'lobes':<22} {'eta':>5} {'median':>7} {'p90':>6} {'decades':>8}   "
+    print(f"{'model':<16} {'lobes':<22} {'eta':>5} {'median':>7} {'p90':>6} {'decades':>8} {'OpenPBR':>8}   "
           f"{'base (kescl GGX)':>16} {'base (MaterialX)':>16} {'base eta':>8}  fit s")
     for name, model in models:
         ref = model.reference(wi, wo)
@@ -92,7 +93,7 @@ def main() -> None:
                     f"{eta:>8.2f}")
         lobes = "+".join(["specular", *fit.lobes])
         print(f"{name:<16} {lobes:<22} {fit.eta:>5.2f} {m['median_rel']:>7.1%} {m['p90_rel']:>6.1%} "
-              f"{m['rms_decades']:>8.3f}   {base}  {dt:5.1f}")
+              f"{m['rms_decades']:>8.3f} {fit.open_pbr_metrics['median_rel']:>8.1%}   {base}  {dt:5.1f}")
 
 
 if __name__ == "__main__":

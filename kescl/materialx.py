@@ -1,5 +1,6 @@
 """Float64 references of the MaterialX closures kescl's stand-in uses, and the
-``standard_surface`` network built from them, as MaterialX 1.39 defines them.
+``standard_surface`` and ``open_pbr_surface`` networks built from them, as
+MaterialX 1.39 defines them.
 
 Each function transcribes one function of MaterialX's GLSL library
 (``libraries/pbrlib/genglsl``, named in its docstring) with the same clamps and
@@ -8,7 +9,13 @@ default). :func:`standard_surface_response` follows the node graph
 ``NG_standard_surface_surfaceshader_100`` (``libraries/bxdf/standard_surface.mtlx``)
 for the lobes kescl sets: Oren-Nayar diffuse under sheen, under the dielectric
 specular lobe, under the coat (metalness, transmission, subsurface, thin film and
-emission left at zero, coat_affect_* at zero). The stand-in's fit error is
+emission left at zero, coat_affect_* at zero). :func:`open_pbr_surface_response`
+follows ``NG_open_pbr_surface_surfaceshader`` (``libraries/bxdf/open_pbr_surface.mtlx``)
+for the lobes kescl sets: energy-compensated Oren-Nayar diffuse under the
+dielectric specular lobe (its IOR taken relative to the coat's and scaled by
+specular_weight, its roughness raised by the coat), the coat's darkening of
+the base, the coat lobe and Zeltner's fuzz on top (metalness, transmission,
+subsurface, thin film and emission at zero). The stand-in's fit error is
 computed with these, so it is the error of the network a MaterialX renderer
 draws, not of kescl's own GGX.
 
@@ -23,6 +30,8 @@ import math
 import numpy as np
 
 M_FLOAT_EPS = 1e-8   # stdlib/genglsl/lib/mx_math.glsl
+FUJII_CONSTANT_1 = 0.5 - 2.0 / (3.0 * math.pi)          # lib/mx_microfacet_diffuse.glsl
+FUJII_CONSTANT_2 = 2.0 / 3.0 - 28.0 / (15.0 * math.pi)
 MAX_ANISOTROPY = 0.98  # mx_roughness_anisotropy clamps anisotropy here
 
 # mx_ggx_dir_albedo_analytic: rows are the vec4 coefficients of 1, x, y, xy, x2, y2, x2y, xy2, x2y2
@@ -222,3 +231,130 @@ def standard_surface_response(inputs: dict, wi, wo) -> np.ndarray:
 def standard_surface_brdf(inputs: dict, wi, wo) -> np.ndarray:
     """The network's BRDF (1/sr): its response divided by the clamped NdotL it carries."""
     return standard_surface_response(inputs, wi, wo) / _clamp(wi[:, 2], M_FLOAT_EPS, 1.0)[:, None]
+
+
+# --- OpenPBR Surface ------------------------------------------------------------------
+
+OPEN_PBR_DEFAULTS = {   # ND_open_pbr_surface_surfaceshader's values of the inputs used here
+    "base_weight": 1.0, "base_color": (0.8, 0.8, 0.8), "base_diffuse_roughness": 0.0,
+    "specular_weight": 1.0, "specular_color": (1.0, 1.0, 1.0), "specular_roughness": 0.3,
+    "specular_ior": 1.5, "specular_roughness_anisotropy": 0.0,
+    "coat_weight": 0.0, "coat_color": (1.0, 1.0, 1.0), "coat_roughness": 0.0,
+    "coat_roughness_anisotropy": 0.0, "coat_ior": 1.6, "coat_darkening": 1.0,
+    "fuzz_weight": 0.0, "fuzz_color": (1.0, 1.0, 1.0), "fuzz_roughness": 0.5,
+}
+
+
+def open_pbr_anisotropy(roughness: float, anisotropy: float) -> tuple[float, float]:
+    """NG_open_pbr_anisotropy: (alpha along the tangent, alpha along the bitangent)."""
+    inv = 1.0 - anisotropy
+    a_x = roughness * roughness * math.sqrt(2.0 / (1.0 + inv * inv))
+    return a_x, inv * a_x
+
+
+def _fujii_dir_albedo(cos_theta, roughness: float):
+    """mx_oren_nayar_fujii_diffuse_dir_albedo."""
+    a = 1.0 / (1.0 + FUJII_CONSTANT_1 * roughness)
+    si = np.sqrt(np.maximum(0.0, 1.0 - cos_theta * cos_theta))
+    g = si * (np.arccos(_clamp(cos_theta, -1.0, 1.0)) - si * cos_theta) \
+        + 2.0 * ((si / cos_theta) * (1.0 - si ** 3) - si) / 3.0
+    return a + roughness * a * g / math.pi
+
+
+def oren_nayar_compensated_reflection(wi, wo, weight: float, color, roughness: float = 0.0):
+    """mx_oren_nayar_diffuse_bsdf with energy_compensation (mx_oren_nayar_compensated_diffuse)."""
+    n_v = _clamp(wo[:, 2], M_FLOAT_EPS, 1.0)
+    n_l = _clamp(wi[:, 2], M_FLOAT_EPS, 1.0)
+    l_v = _clamp(np.sum(wi * wo, axis=1), M_FLOAT_EPS, 1.0)
+    s = l_v - n_l * n_v
+    stinv = np.where(s > 0.0, s / np.maximum(n_l, n_v), s)
+    color = np.asarray(color, dtype=np.float64)
+    a = 1.0 / (1.0 + FUJII_CONSTANT_1 * roughness)
+    single = color[None, :] * (a * (1.0 + roughness * stinv))[:, None]
+    avg = a * (1.0 + FUJII_CONSTANT_2 * roughness)
+    color_ms = color * color * avg / (1.0 - color * max(0.0, 1.0 - avg))
+    ms = (np.maximum(M_FLOAT_EPS, 1.0 - _fujii_dir_albedo(n_v, roughness))
+          * np.maximum(M_FLOAT_EPS, 1.0 - _fujii_dir_albedo(n_l, roughness)) / max(M_FLOAT_EPS, 1.0 - avg))
+    return (single + color_ms[None, :] * ms[:, None]) * (weight * n_l / math.pi)[:, None]
+
+
+def zeltner_sheen_dir_albedo(x, y: float):
+    """mx_zeltner_sheen_dir_albedo: Gaussian-plus-offset fit in (NdotV, roughness)."""
+    s = y * (0.0206607 + 1.58491 * y) / (0.0379424 + y * (1.32227 + y))
+    m = y * (-0.193854 + y * (-1.14885 + y * (1.7932 - 0.95943 * y * y))) / (0.046391 + y)
+    o = y * (0.000654023 + (-0.0207818 + 0.119681 * y) * y) / (1.26264 + y * (-1.92021 + y))
+    return np.exp(-0.5 * ((x - m) / s) ** 2) / (s * math.sqrt(2.0 * math.pi)) + o
+
+
+def zeltner_sheen_reflection(wi, wo, weight: float, color, roughness: float):
+    """mx_sheen_bsdf in mode 1 (zeltner, OpenPBR's fuzz): (response, throughput).
+
+    The LTC of mx_zeltner_sheen_brdf in the frame whose X is V projected on the
+    surface; response = dirAlbedo color D_ltc weight (the LTC carries NdotL).
+    """
+    n_v = _clamp(wo[:, 2], M_FLOAT_EPS, 1.0)
+    r = min(max(roughness, 0.01), 1.0)
+    x = np.stack([wo[:, 0], wo[:, 1], np.zeros(len(wo))], axis=1)
+    length = np.linalg.norm(x, axis=1, keepdims=True)
+    x = np.where(length > 0.0, x / np.where(length > 0.0, length, 1.0), [1.0, 0.0, 0.0])
+    y = np.stack([-x[:, 1], x[:, 0], np.zeros(len(wo))], axis=1)            # N x X, N = z
+    w = np.stack([np.sum(wi * x, axis=1), np.sum(wi * y, axis=1), wi[:, 2]], axis=1)
+    a_inv = (2.58126 * n_v + 0.813703 * r) * r / (1.0 + 0.310327 * n_v * n_v + 2.60994 * n_v * r)
+    b_inv = np.sqrt(1.0 - n_v) * (r - 1.0) * r ** 3 / (0.0000254053 + 1.71228 * n_v - 1.71506 * n_v * r
+                                                       + 1.34174 * r * r)
+    w0 = np.stack([a_inv * w[:, 0] + b_inv * w[:, 2], a_inv * w[:, 1], w[:, 2]], axis=1)
+    len_sqr = np.sum(w0 * w0, axis=1)
+    brdf = np.maximum(w0[:, 2], 0.0) / math.pi * (a_inv / len_sqr) ** 2
+    albedo = zeltner_sheen_dir_albedo(n_v, r)
+    color = np.asarray(color, dtype=np.float64)
+    response = (albedo * brdf * weight)[:, None] * color[None, :]
+    throughput = np.repeat((1.0 - albedo * weight)[:, None], 3, axis=1)
+    return response, throughput
+
+
+def open_pbr_surface_response(inputs: dict, wi, wo, tangent: str = "weft", coat_tangent: str = "weft"):
+    """The open_pbr_surface network's reflected response (BRDF x NdotL), (N, 3).
+
+    ``inputs`` by their MaterialX names (the rest OPEN_PBR_DEFAULTS);
+    ``tangent`` / ``coat_tangent``: the fabric direction ('weft' = x or 'warp' =
+    y) that geometry_tangent / geometry_coat_tangent follow.
+    """
+    p = {**OPEN_PBR_DEFAULTS, **inputs}
+    up = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    cw, s_ior, c_ior = p["coat_weight"], p["specular_ior"], p["coat_ior"]
+    mix = lambda fg, bg, t: bg + (np.asarray(fg, dtype=np.float64) - bg) * t    # MaterialX mix
+    # the coat roughens the specular lobe below it
+    coat_rough = min(1.0, 2.0 * p["coat_roughness"] ** 4 + p["specular_roughness"] ** 4) ** 0.25
+    spec_alpha = open_pbr_anisotropy(float(mix(coat_rough, p["specular_roughness"], cw)),
+                                     p["specular_roughness_anisotropy"])
+    # the specular IOR relative to the coat's (inverted above 1: no TIR), scaled by specular_weight
+    ratio = s_ior / c_ior if s_ior / c_ior > 1.0 else c_ior / s_ior
+    eta_s = float(mix(ratio, s_ior, cw))
+    f0 = min(max(p["specular_weight"] * ior_to_f0(eta_s), 0.0), 0.99999)
+    eps = math.copysign(math.sqrt(f0), eta_s - 1.0) if eta_s != 1.0 else 0.0
+    eta_mod = (1.0 + eps) / (1.0 - eps)
+    base_color = np.asarray(p["base_color"], dtype=np.float64)
+    diffuse = oren_nayar_compensated_reflection(wi, wo, p["base_weight"], np.maximum(base_color, 0.0),
+                                                p["base_diffuse_roughness"])
+    rotation = lambda axis: 0.0 if axis == "weft" else 0.25
+    spec = dielectric_reflection(wi, wo, 1.0, p["specular_color"], eta_mod, spec_alpha, rotation(tangent),
+                                 p["specular_roughness_anisotropy"])
+    below = layer(spec, diffuse)
+    # the coat darkens the base (internal reflection) and tints it
+    k_coat = 1.0 - (1.0 - ior_to_f0(c_ior)) / (c_ior * c_ior)
+    darkening = mix((1.0 - k_coat) / (1.0 - base_color * k_coat), np.ones(3), cw * p["coat_darkening"])
+    below = below * (darkening * mix(p["coat_color"], np.ones(3), cw))[None, :]
+    if cw >= M_FLOAT_EPS:
+        coat_alpha = open_pbr_anisotropy(p["coat_roughness"], p["coat_roughness_anisotropy"])
+        below = layer(dielectric_reflection(wi, wo, cw, (1.0, 1.0, 1.0), c_ior, coat_alpha,
+                                            rotation(coat_tangent), p["coat_roughness_anisotropy"]), below)
+    if p["fuzz_weight"] >= M_FLOAT_EPS:
+        below = layer(zeltner_sheen_reflection(wi, wo, p["fuzz_weight"], p["fuzz_color"], p["fuzz_roughness"]),
+                      below)
+    return np.where(up[:, None], below, 0.0)
+
+
+def open_pbr_surface_brdf(inputs: dict, wi, wo, tangent: str = "weft", coat_tangent: str = "weft") -> np.ndarray:
+    """The OpenPBR network's BRDF (1/sr)."""
+    return (open_pbr_surface_response(inputs, wi, wo, tangent, coat_tangent)
+            / _clamp(wi[:, 2], M_FLOAT_EPS, 1.0)[:, None])

@@ -133,13 +133,16 @@ class StandIn:
     ``inputs`` are standard_surface input values by their MaterialX names,
     exactly what the layer authors and what :mod:`kescl.materialx` evaluates;
     ``lobes`` the lobes beyond diffuse + specular that the fit kept, with the
-    fraction of the error each saved; ``metrics`` the fit's error (fit_metrics).
+    fraction of the error each saved; ``metrics`` the fit's error (fit_metrics);
+    ``open_pbr_metrics`` the same for the OpenPBR network the layer writes from
+    these lobes (:func:`open_pbr_values`), which is mapped, not fitted.
     """
 
     inputs: dict
     lobes: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
     rms_log_error: float = 0.0
+    open_pbr_metrics: dict = field(default_factory=dict)
 
     @property
     def eta(self) -> float:
@@ -163,13 +166,15 @@ class StandIn:
     def to_dict(self) -> dict:
         val = lambda v: [float(x) for x in v] if isinstance(v, (tuple, list, np.ndarray)) else float(v)
         return {"standard_surface": {k: val(v) for k, v in self.inputs.items()}, "lobes": dict(self.lobes),
-                "metrics": dict(self.metrics), "rms_log_error": self.rms_log_error}
+                "metrics": dict(self.metrics), "rms_log_error": self.rms_log_error,
+                "open_pbr_metrics": dict(self.open_pbr_metrics)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "StandIn":
         inputs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d["standard_surface"].items()}
         return cls(inputs=inputs, lobes=dict(d.get("lobes", {})), metrics=dict(d.get("metrics", {})),
-                   rms_log_error=float(d.get("rms_log_error", 0.0)))
+                   rms_log_error=float(d.get("rms_log_error", 0.0)),
+                   open_pbr_metrics=dict(d.get("open_pbr_metrics", {})))
 
 
 def _lobe_inputs(prefix: str, ax: float, ay: float) -> dict:
@@ -279,8 +284,9 @@ def fit_surface(model: Model) -> StandIn:
     parts, lobes = layout.split(x), {}
     if err < LOBE_SKIP_ERROR:      # nothing left for another lobe to save
         inputs = layout.inputs(x)
-        return StandIn(inputs=inputs, lobes=lobes, rms_log_error=err,
-                       metrics=fit_metrics(standard_surface_brdf(inputs, wi, wo), ref))
+        return _with_open_pbr_metrics(StandIn(inputs=inputs, lobes=lobes, rms_log_error=err,
+                                              metrics=fit_metrics(standard_surface_brdf(inputs, wi, wo), ref)),
+                                      wi, wo, ref)
 
     # the other fibre family: a coat lobe, started stretched the other way
     coat_layout = _Layout(coat=True, sheen=False)
@@ -300,7 +306,47 @@ def fit_surface(model: Model) -> StandIn:
 
     inputs = layout.inputs(x)
     metrics = fit_metrics(standard_surface_brdf(inputs, wi, wo), ref)
-    return StandIn(inputs=inputs, lobes=lobes, metrics=metrics, rms_log_error=err)
+    return _with_open_pbr_metrics(StandIn(inputs=inputs, lobes=lobes, metrics=metrics, rms_log_error=err),
+                                  wi, wo, ref)
+
+
+def _with_open_pbr_metrics(fit: StandIn, wi, wo, ref) -> StandIn:
+    from kescl.materialx import open_pbr_surface_brdf
+
+    values = open_pbr_values(fit, fit.inputs["base_color"])
+    fit.open_pbr_metrics = fit_metrics(open_pbr_surface_brdf(values, wi, wo, *open_pbr_tangents(fit)), ref)
+    return fit
+
+
+def open_pbr_values(fit: StandIn, base_color) -> dict:
+    """OpenPBR Surface inputs carrying the stand-in's lobes (specular, coat, fuzz = sheen).
+
+    Roughness by OpenPBR's own convention (:func:`open_pbr_roughness`); its
+    anisotropy follows geometry_tangent / geometry_coat_tangent
+    (:func:`open_pbr_tangents`, recorded per lobe in customData). This mapping
+    is not itself fitted (OpenPBR's coat also darkens the base, re-roughens the
+    specular lobe and takes the specular IOR relative to its own): its error is
+    evaluated and recorded apart (StandIn.open_pbr_metrics).
+    """
+    p = fit.inputs
+    r, a, _ = open_pbr_roughness(*fit.lobe_alphas("specular"))
+    out = {"base_weight": 1.0, "base_color": tuple(float(x) for x in base_color),
+           "specular_weight": float(p["specular"]), "specular_color": tuple(float(x) for x in p["specular_color"]),
+           "specular_roughness": r, "specular_roughness_anisotropy": a, "specular_ior": fit.eta}
+    if p.get("coat", 0.0) > 0:
+        rc, ac, _ = open_pbr_roughness(*fit.lobe_alphas("coat"))
+        out.update({"coat_weight": float(p["coat"]), "coat_color": tuple(float(x) for x in p["coat_color"]),
+                    "coat_roughness": rc, "coat_roughness_anisotropy": ac, "coat_ior": float(p["coat_IOR"])})
+    if p.get("sheen", 0.0) > 0:
+        out.update({"fuzz_weight": float(p["sheen"]), "fuzz_color": tuple(float(x) for x in p["sheen_color"]),
+                    "fuzz_roughness": float(p["sheen_roughness"])})
+    return out
+
+
+def open_pbr_tangents(fit: StandIn) -> tuple[str, str]:
+    """The fabric directions ('weft' or 'warp') geometry_tangent and geometry_coat_tangent must follow."""
+    coat = open_pbr_roughness(*fit.lobe_alphas("coat"))[2] if fit.inputs.get("coat", 0.0) > 0 else "weft"
+    return open_pbr_roughness(*fit.lobe_alphas("specular"))[2], coat
 
 
 # --- mapping (alpha_x, alpha_y) onto the shaders' roughness conventions -------------

@@ -28,7 +28,8 @@ from kescl.energy import energy_provenance
 from kescl.errors import KesclError
 from kescl.fileio import pending_or_exists
 from kescl.models.base import Model
-from kescl.standin import STANDIN_WARN_MEDIAN_REL, StandIn, fit_surface, open_pbr_roughness, preview_roughness
+from kescl.standin import (STANDIN_WARN_MEDIAN_REL, StandIn, fit_surface, open_pbr_tangents, open_pbr_values,
+                            preview_roughness)
 from kescl.usdplugin import KESCL_SHADER_ID
 
 DEFAULT_BAKE_TABLES = ("merl", "exr")
@@ -133,9 +134,10 @@ def author_material(stage, mat_path: str, model: Model, fit: StandIn, layer_dir:
     for k, t, v in open_pbr_inputs(fit, std_inputs["base_color"]):
         _set(pbr, k, t, v)
     pbr_out = pbr.CreateOutput("out", Sdf.ValueTypeNames.Token)
-    mprim.SetCustomDataByKey("kescl:openPbrTangent", open_pbr_roughness(*fit.lobe_alphas("specular"))[2])
+    tangent, coat_tangent = open_pbr_tangents(fit)
+    mprim.SetCustomDataByKey("kescl:openPbrTangent", tangent)
     if fit.inputs.get("coat", 0.0) > 0:
-        mprim.SetCustomDataByKey("kescl:openPbrCoatTangent", open_pbr_roughness(*fit.lobe_alphas("coat"))[2])
+        mprim.SetCustomDataByKey("kescl:openPbrCoatTangent", coat_tangent)
 
     # UsdPreviewSurface fallback (universal render context)
     prev = UsdShade.Shader.Define(stage, f"{mat_path}/PreviewSurface")
@@ -190,37 +192,26 @@ def surface_fit_record(fit: StandIn) -> dict:
               "rms_log_error": fit.rms_log_error, "eta": fit.eta,
               "lobes": ",".join(["diffuse", "specular", *fit.lobes]),
               "warn_median_rel_error": STANDIN_WARN_MEDIAN_REL}
+    if fit.open_pbr_metrics:      # the OpenPBR network's own error (its lobes are mapped, not fitted)
+        record.update({"open_pbr_median_rel_error": fit.open_pbr_metrics["median_rel"],
+                       "open_pbr_p90_rel_error": fit.open_pbr_metrics["p90_rel"],
+                       "open_pbr_rms_decades": fit.open_pbr_metrics["rms_decades"]})
     if fit.warning():
         record["warning"] = fit.warning()
     return record
 
 
 def open_pbr_inputs(fit: StandIn, base_color) -> list:
-    """OpenPBR Surface inputs carrying the stand-in's lobes (specular, coat, fuzz = sheen).
-
-    Roughness by OpenPBR's own convention (:func:`open_pbr_roughness`); its
-    anisotropy follows geometry_tangent / geometry_coat_tangent, recorded per
-    lobe in customData. This mapping is not itself fitted: the error recorded is
-    standard_surface's (OpenPBR's coat also darkens and re-roughens the base).
-    """
+    """OpenPBR Surface inputs carrying the stand-in's lobes, as (name, Sdf type, value)
+    (the values: :func:`kescl.standin.open_pbr_values`)."""
     from pxr import Gf, Sdf
 
-    F, C3 = Sdf.ValueTypeNames.Float, Sdf.ValueTypeNames.Color3f
-    color = lambda v: Gf.Vec3f(*(float(x) for x in v))
-    p = fit.inputs
-    r, a, _ = open_pbr_roughness(*fit.lobe_alphas("specular"))
-    out = [("base_weight", F, 1.0), ("base_color", C3, color(base_color)),
-           ("specular_weight", F, float(p["specular"])), ("specular_color", C3, color(p["specular_color"])),
-           ("specular_roughness", F, r), ("specular_roughness_anisotropy", F, a),
-           ("specular_ior", F, fit.eta)]
-    if p.get("coat", 0.0) > 0:
-        rc, ac, _ = open_pbr_roughness(*fit.lobe_alphas("coat"))
-        out += [("coat_weight", F, float(p["coat"])), ("coat_color", C3, color(p["coat_color"])),
-                ("coat_roughness", F, rc), ("coat_roughness_anisotropy", F, ac),
-                ("coat_ior", F, float(p["coat_IOR"]))]
-    if p.get("sheen", 0.0) > 0:
-        out += [("fuzz_weight", F, float(p["sheen"])), ("fuzz_color", C3, color(p["sheen_color"])),
-                ("fuzz_roughness", F, float(p["sheen_roughness"]))]
+    out = []
+    for name, v in open_pbr_values(fit, base_color).items():
+        if isinstance(v, tuple):
+            out.append((name, Sdf.ValueTypeNames.Color3f, Gf.Vec3f(*(float(x) for x in v))))
+        else:
+            out.append((name, Sdf.ValueTypeNames.Float, float(v)))
     return out
 
 
@@ -336,6 +327,10 @@ def describe_layer(path: Path) -> str:
                          f"eta {fit.get('eta', float('nan')):.3f}): median relative error "
                          f"{fit['median_rel_error']:.1%}, p90 {fit['p90_rel_error']:.1%}, "
                          f"RMS {fit['rms_decades']:.3f} decades")
+            if "open_pbr_median_rel_error" in fit:
+                lines.append(f"    OpenPBR variant (mapped from those lobes): median relative error "
+                             f"{fit['open_pbr_median_rel_error']:.1%}, p90 {fit['open_pbr_p90_rel_error']:.1%}, "
+                             f"RMS {fit['open_pbr_rms_decades']:.3f} decades")
             if fit.get("warning"):
                 lines.append(f"    warning: {fit['warning']}")
         elif isinstance(fit, dict):

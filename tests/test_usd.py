@@ -158,6 +158,29 @@ def test_layer_content(exported):
     assert std.GetInput("specular_IOR").Get() == pytest.approx(record["eta"], rel=1e-6)
 
 
+def test_open_pbr_error_is_that_of_the_network_the_layer_holds(tmp_path):
+    """The OpenPBR variant's recorded error is what MaterialX's OpenPBR graph (kescl.materialx) gives
+    for the inputs and tangents read back from the layer."""
+    from kescl.materialx import open_pbr_surface_brdf
+    from kescl.standin import fit_directions
+
+    model = example_model("kes-microfacet")
+    path = export_material(model, tmp_path / "m.usda")
+    stage = Usd.Stage.Open(str(path))
+    material = next(p for p in stage.Traverse() if p.IsA(UsdShade.Material))
+    pbr = UsdShade.Shader(material.GetChild("OpenPBRSurface"))
+    values = {i.GetBaseName(): (tuple(i.Get()) if hasattr(i.Get(), "__len__") else i.Get()) for i in pbr.GetInputs()}
+    tangents = (material.GetCustomDataByKey("kescl:openPbrTangent"),
+                material.GetCustomDataByKey("kescl:openPbrCoatTangent") or "weft")
+    wi, wo = fit_directions()
+    measured = fit_metrics(open_pbr_surface_brdf(values, wi, wo, *tangents), model.reference(wi, wo))
+    record = material.GetCustomDataByKey("kescl:surfaceFit")
+    assert record["open_pbr_median_rel_error"] == pytest.approx(measured["median_rel"], abs=1e-4)
+    assert record["open_pbr_p90_rel_error"] == pytest.approx(measured["p90_rel"], abs=1e-4)
+    info = CliRunner().invoke(main, ["info", str(path)])
+    assert "OpenPBR variant (mapped from those lobes): median relative error" in info.output
+
+
 def test_package_moves(exported, tmp_path):
     out, _ = exported
     moved = tmp_path / "moved"

@@ -323,11 +323,19 @@ def open_pbr_values(fit: StandIn, base_color) -> dict:
 
     Roughness by OpenPBR's own convention (:func:`open_pbr_roughness`); its
     anisotropy follows geometry_tangent / geometry_coat_tangent
-    (:func:`open_pbr_tangents`, recorded per lobe in customData). This mapping
-    is not itself fitted (OpenPBR's coat also darkens the base, re-roughens the
-    specular lobe and takes the specular IOR relative to its own): its error is
+    (:func:`open_pbr_tangents`, recorded per lobe in customData). OpenPBR's
+    graph changes a lobe under a coat, so the values undo what it does where
+    they can (open_pbr_surface.mtlx): coat_weight stays in [0, 1], a fitted
+    weight above 1 going into the coat's Fresnel (its IOR); specular_ior is
+    chosen so that the IOR the graph derives relative to the coat is the fitted
+    η (a coat of the same η would otherwise leave the specular lobe nothing to
+    reflect); specular_roughness so that the coat-roughened roughness is the
+    fitted one (where the coat is not already rougher); coat_darkening 0, as
+    standard_surface has no such term. The mapping is not fitted: its error is
     evaluated and recorded apart (StandIn.open_pbr_metrics).
     """
+    from kescl.materialx import ior_to_f0
+
     p = fit.inputs
     r, a, _ = open_pbr_roughness(*fit.lobe_alphas("specular"))
     out = {"base_weight": 1.0, "base_color": tuple(float(x) for x in base_color),
@@ -335,8 +343,21 @@ def open_pbr_values(fit: StandIn, base_color) -> dict:
            "specular_roughness": r, "specular_roughness_anisotropy": a, "specular_ior": fit.eta}
     if p.get("coat", 0.0) > 0:
         rc, ac, _ = open_pbr_roughness(*fit.lobe_alphas("coat"))
-        out.update({"coat_weight": float(p["coat"]), "coat_color": tuple(float(x) for x in p["coat_color"]),
-                    "coat_roughness": rc, "coat_roughness_anisotropy": ac, "coat_ior": float(p["coat_IOR"])})
+        cw = min(float(p["coat"]), 1.0)
+        f0 = min(ior_to_f0(float(p["coat_IOR"])) * float(p["coat"]) / cw, 0.99)
+        coat_ior = (1.0 + math.sqrt(f0)) / (1.0 - math.sqrt(f0))
+        # eta_s = mix(specular_ior / coat_ior, specular_ior, cw) = fitted eta (the ratio is >= 1 here)
+        spec_ior = fit.eta / (1.0 - cw + cw / coat_ior)
+        # effective roughness mix((2 rc^4 + rs^4)^(1/4), rs, cw) = fitted r, by bisection in rs
+        eff = lambda rs: (1.0 - cw) * rs + cw * min(1.0, 2.0 * rc ** 4 + rs ** 4) ** 0.25
+        lo, hi = 0.0, r
+        if eff(lo) < r:
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if eff(mid) < r else (lo, mid)
+        out.update({"specular_ior": spec_ior, "specular_roughness": hi, "coat_weight": cw,
+                    "coat_color": tuple(float(x) for x in p["coat_color"]), "coat_roughness": rc,
+                    "coat_roughness_anisotropy": ac, "coat_ior": coat_ior, "coat_darkening": 0.0})
     if p.get("sheen", 0.0) > 0:
         out.update({"fuzz_weight": float(p["sheen"]), "fuzz_color": tuple(float(x) for x in p["sheen_color"]),
                     "fuzz_roughness": float(p["sheen_roughness"])})

@@ -226,6 +226,10 @@ def test_stand_in_recovers_a_two_lobe_network_and_keeps_the_coat():
     (sx, sy), (cx, cy) = fit.lobe_alphas("specular"), fit.lobe_alphas("coat")
     assert (sx > sy) != (cx > cy)            # one lobe per fibre family, at right angles
     assert 1.45 < fit.eta < 1.65
+    # the OpenPBR variant draws the same network: its mapping undoes OpenPBR's IOR-ratio rule (a coat
+    # of the specular's own eta would cancel that lobe: 45% median error), its coat roughening
+    # (the coat is the smoother lobe here) and darkening
+    assert fit.open_pbr_metrics["median_rel"] < 0.01, fit.open_pbr_metrics
 
 
 def test_stand_in_on_a_kes_fabric_keeps_eta_sensible_and_reports_its_error():

@@ -4,7 +4,7 @@ The scene's stage opened with one sentence for what USD cannot read; its kescl
 shaders; which geometry each material is bound to by USD's own resolution
 (ComputeBoundMaterial, over gprims and material-bind subsets) and whether that
 geometry renders (active, visible, a rendered purpose); and the instancing
-helpers that map a material in a prototype to one key and to its instances.
+functions that map a material in a prototype to one key and to its instances.
 """
 
 from __future__ import annotations

@@ -158,6 +158,29 @@ def test_layer_content(exported):
     assert std.GetInput("specular_IOR").Get() == pytest.approx(record["eta"], rel=1e-6)
 
 
+def test_open_pbr_error_is_that_of_the_network_the_layer_holds(tmp_path):
+    """The OpenPBR variant's recorded error is what MaterialX's OpenPBR graph (kescl.materialx) gives
+    for the inputs and tangents read back from the layer."""
+    from kescl.materialx import open_pbr_surface_brdf
+    from kescl.standin import fit_directions
+
+    model = example_model("kes-microfacet")
+    path = export_material(model, tmp_path / "m.usda")
+    stage = Usd.Stage.Open(str(path))
+    material = next(p for p in stage.Traverse() if p.IsA(UsdShade.Material))
+    pbr = UsdShade.Shader(material.GetChild("OpenPBRSurface"))
+    values = {i.GetBaseName(): (tuple(i.Get()) if hasattr(i.Get(), "__len__") else i.Get()) for i in pbr.GetInputs()}
+    tangents = (material.GetCustomDataByKey("kescl:openPbrTangent"),
+                material.GetCustomDataByKey("kescl:openPbrCoatTangent") or "weft")
+    wi, wo = fit_directions()
+    measured = fit_metrics(open_pbr_surface_brdf(values, wi, wo, *tangents), model.reference(wi, wo))
+    record = material.GetCustomDataByKey("kescl:surfaceFit")
+    assert record["open_pbr_median_rel_error"] == pytest.approx(measured["median_rel"], abs=1e-4)
+    assert record["open_pbr_p90_rel_error"] == pytest.approx(measured["p90_rel"], abs=1e-4)
+    info = CliRunner().invoke(main, ["info", str(path)])
+    assert "OpenPBR variant (mapped from those lobes): median relative error" in info.output
+
+
 def test_package_moves(exported, tmp_path):
     out, _ = exported
     moved = tmp_path / "moved"
@@ -203,6 +226,10 @@ def test_stand_in_recovers_a_two_lobe_network_and_keeps_the_coat():
     (sx, sy), (cx, cy) = fit.lobe_alphas("specular"), fit.lobe_alphas("coat")
     assert (sx > sy) != (cx > cy)            # one lobe per fibre family, at right angles
     assert 1.45 < fit.eta < 1.65
+    # the OpenPBR variant draws the same network: its mapping undoes OpenPBR's IOR-ratio rule (a coat
+    # of the specular's own eta would cancel that lobe: 45% median error), its coat roughening
+    # (the coat is the smoother lobe here) and darkening
+    assert fit.open_pbr_metrics["median_rel"] < 0.01, fit.open_pbr_metrics
 
 
 def test_stand_in_on_a_kes_fabric_keeps_eta_sensible_and_reports_its_error():

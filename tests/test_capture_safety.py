@@ -88,6 +88,31 @@ def test_two_resumes_of_one_journal_at_once_leave_a_resumable_capture(tmp_path):
     _assert_every_pose_once(read_capture(out), SPECULAR)
 
 
+def test_a_sigkilled_capture_leaves_an_unlocked_lock_that_the_resume_takes_over(tmp_path):
+    """formats/capture.md: a SIGKILLed run cannot remove NAME.capture.lock; the kernel has
+    dropped its flock, so the file (holding the dead run's pid) blocks nothing, and the
+    resume that takes it over removes it when the capture is complete."""
+    import fcntl
+
+    out = tmp_path / "k.capture"
+    proc = subprocess.Popen(KESCL + ["capture", "--port", "sim", "--plan", "specular", "-o", str(out),
+                                     "--sim-speedup", "300"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    _wait_for(lambda: journal_path(out).exists() and journal_path(out).read_bytes().count(b'"sample"') >= 5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    lock = lock_path(out)
+    assert lock.read_text().strip() == str(proc.pid)            # the dead run's pid, left behind
+    with open(lock, "rb") as fh:                                 # and not locked by anyone
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    resumed = subprocess.run(KESCL + ["capture", "--resume", str(out)], capture_output=True, text=True,
+                             timeout=120)
+    assert resumed.returncode == 0, resumed.stderr
+    _assert_every_pose_once(read_capture(out), SPECULAR)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["k.capture"]   # no journal, no lock
+
+
 def _capture_on_a_full_disk(folder, limit_bytes=None):
     """Capture the specular plan into ``folder`` until the disk (or the file-size limit) runs out."""
     code = ("import resource, sys\n"

@@ -483,3 +483,20 @@ def test_unreachable_scheduler_is_one_sentence(tmp_path):
     one_material_scene(tmp_path).Save()
     result = run_bake(tmp_path / "scene.usda", "--scheduler", "tcp://127.0.0.1:9")
     assert result.exit_code == 1 and "cannot reach the Dask scheduler tcp://127.0.0.1:9" in result.output
+
+
+@pytest.mark.parametrize("reference", ["absolute", "climbing"])
+def test_absolute_and_climbing_model_paths_are_outside_the_tree(tmp_path, reference):
+    """The issue's @../../../../etc/passwd@ and absolute asset paths: refused as outside the
+    scene's folder before anything is read, whatever the file; read with --allow-outside."""
+    inside = tmp_path / "project" / "shots"
+    inside.mkdir(parents=True)
+    outside = tmp_path / "outside.json"
+    shutil.copy(EXAMPLES / "ggx-aniso.json", outside)
+    model = str(outside) if reference == "absolute" else "../" * len(inside.parts) + str(outside).lstrip("/")
+    one_material_scene(inside, model=model).Save()
+    refused = run_bake(inside / "scene.usda")
+    assert refused.exit_code == 1 and "outside the scene's folder" in refused.output, refused.output
+    assert not (inside / "scene.kescl").exists() and not (inside / "scene.baked.usda").exists()
+    allowed = run_bake(inside / "scene.usda", "--allow-outside")
+    assert allowed.exit_code == 0 and "made /World/Looks/Fabric" in allowed.output, allowed.output

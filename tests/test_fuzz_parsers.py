@@ -148,3 +148,29 @@ def test_csv_cells(cells):
 def test_plan_files(data):
     with tempfile.TemporaryDirectory() as d:
         _parse(Path(d) / "p.plan", data, read_plan_file)
+
+
+# --- table files (tests/hostile/kescl_tables.py builds the seeds from the specs) ----------------
+
+from hostile import kescl_tables as T  # noqa: E402
+from kescl.io.registry import read_table  # noqa: E402
+from kescl.io.rgl import read_rgl  # noqa: E402
+
+TABLE_SEEDS = {"t.binary": T.merl_bytes(T.MERL_SMALL), "t.bsdf": T.aniso_bytes(T.ANISO_SMALL),
+               "t.exr": T.exr_bytes(T.table_header("anisotropic", T.EXR_ANISO), T.table_pixels(T.EXR_ANISO))}
+
+
+@FUZZ
+@given(name=st.sampled_from(sorted(TABLE_SEEDS)), data=st.data())
+def test_table_files(name, data):
+    seed = TABLE_SEEDS[name]      # the whole file, or its header (where the sizes are) more often
+    bytes_ = data.draw(mutated(seed) | mutated(seed[:64]).map(lambda head: head + seed[64:]))
+    with tempfile.TemporaryDirectory() as d:
+        _parse(Path(d) / name, bytes_, read_table)
+
+
+@FUZZ
+@given(data=mutated(T.tensor_bytes(T.rgl_fields())))
+def test_rgl_files(data):
+    with tempfile.TemporaryDirectory() as d:
+        _parse(Path(d) / "t.rgl.bsdf", data, read_rgl)

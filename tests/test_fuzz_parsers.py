@@ -1,4 +1,5 @@
-"""Property-based fuzzing of the parsers of model files, capture files, journals, CSVs and plans:
+"""Property-based fuzzing of the parsers of model files, capture files, journals, CSVs, plans and
+tables (MERL, anisotropic, EXR, RGL):
 whatever the bytes, a parser returns a value or raises KesclError (one sentence), nothing else.
 
 Seeds are the corpus's valid documents (tests/hostile); hypothesis mutates their

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from hostile import Case, generator
-from hostile.kescl_formats import GGX, HUGE, encoding_variants, file_shapes
+from hostile.kescl_formats import GGX, HUGE, file_shapes
 
 # --- shared ----------------------------------------------------------------------------------
 
@@ -79,7 +79,6 @@ def merl_cases() -> list[Case]:
          commands=[MERL_COMMANDS[0], MERL_COMMANDS[2]], slow=True)
     for what, data in damaged_bytes(good).items():
         case(what, data)
-    n = math.prod(MERL_SMALL)
     for what, header in {"dimensions wrap to 0 in int64": (2097152, 2097152, 4194304),
                          "a zero dimension": (4, 0, 8), "a negative dimension": (4, -4, -8),
                          "big-endian header": tuple(struct.unpack("<3i", struct.pack(">3i", *MERL_SMALL))),
@@ -228,7 +227,8 @@ def exr_cases() -> list[Case]:
 
     def case(name, data, valid=False, commands=EXR_COMMANDS, subject="t.exr", **kw):
         key = "e.exr" if commands is ENV_COMMANDS else "t.exr"
-        cases.append(Case("EXR tables, env maps", name, commands, files={key: data, "m.json": GGX, **kw.pop("files", {})},
+        files = {key: data, "m.json": GGX, **kw.pop("files", {})}
+        cases.append(Case("EXR tables, env maps", name, commands, files=files,
                           subject=subject if commands is not ENV_COMMANDS else "e.exr", valid=valid, **kw))
 
     iso = exr_bytes(table_header("isotropic", EXR_ISO), table_pixels(EXR_ISO))
@@ -334,7 +334,8 @@ def rgl_fields(n_theta=3, n_phi=1, res=8) -> dict:
             "theta_i": np.linspace(0.0, 1.2, n_theta, dtype=f32),
             "phi_i": np.linspace(-np.pi, np.pi, n_phi, dtype=f32) if n_phi > 1 else np.zeros(1, f32),
             "ndf": np.full((res, res), 1.0 / np.pi, f32), "sigma": np.full((res, res), 0.5, f32),
-            "vndf": np.ones((n_phi, n_theta, res, res), f32), "luminance": np.ones((n_phi, n_theta, res, res), f32),
+            "vndf": np.ones((n_phi, n_theta, res, res), f32),
+            "luminance": np.ones((n_phi, n_theta, res, res), f32),
             "rgb": np.full((n_phi, n_theta, 3, res, res), 0.1, f32), "jacobian": np.ones(1, np.uint8)}
 
 
@@ -498,7 +499,8 @@ def usd_cases() -> list[Case]:
                         "shape words": "four,8,4,8", "shape 1e3": "1e3,8,4,8",
                         "shape 200,000 digits": "9" * 200_000 + ",8,4,8"}.items():
         case(what, scene_text(bakeAnisoShape=f'string inputs:bakeAnisoShape = "{shape}"'), subject=MATERIAL)
-    case("shape as int array", scene_text(bakeAnisoShape="int[] inputs:bakeAnisoShape = [4, 8, 4, 8]"), subject=MATERIAL)
+    case("shape as int array", scene_text(bakeAnisoShape="int[] inputs:bakeAnisoShape = [4, 8, 4, 8]"),
+         subject=MATERIAL)
     case("tables unknown", scene_text(bakeTables='string inputs:bakeTables = "merl,bogus"'), subject=MATERIAL)
     case("tables as int", scene_text(bakeTables="int inputs:bakeTables = 1"), subject=MATERIAL)
     case("scene.kescl exists as a file", scene_text(), subject="scene.kescl",

@@ -452,6 +452,7 @@ SCENE_INPUTS = {"modelFile": 'asset inputs:modelFile = @./m.json@',
 MODEL = json.dumps({"format": "kescl-model", "version": 1, "model": "ggx-aniso",
                     "params": {"alpha_x": 0.2, "alpha_y": 0.4}}).encode()
 BAKE = [["bake", "{scene.usda}"]]
+READ_SCENE = BAKE + [["info", "{scene.usda}"]]   # info describes a scene; bake checks its materials
 MATERIAL = "/World/Looks/Fabric"   # a failed material is named in the last line
 
 
@@ -470,12 +471,12 @@ def usd_cases() -> list[Case]:
                           files={**base, **({"scene.usda": scene} if scene is not None else {})},
                           subject=subject, valid=valid, **kw))
 
-    case("valid one-material scene", scene_text(), valid=True, commands=BAKE + [["info", "{scene.usda}"]])
+    case("valid one-material scene", scene_text(), valid=True, commands=READ_SCENE)
     for what, data in {"empty file": b"", "garbage after the magic": b"#usda 1.0\n(\n  garbage",
                        "binary garbage": bytes(range(256)) * 4, "crate magic, truncated": b"PXR-USDC" + b"\0" * 8,
                        "UTF-16": scene_text().decode().encode("utf-16"),
                        "truncated in half": scene_text()[: len(scene_text()) // 2]}.items():
-        case(what, data)
+        case(what, data, commands=READ_SCENE)
     for what, line in {
         "modelFile as string": 'string inputs:modelFile = "./m.json"',
         "modelFile as int": "int inputs:modelFile = 3",
@@ -513,7 +514,7 @@ def usd_cases() -> list[Case]:
          links={"zero.usda": "/dev/zero"}, valid=True)
     case("sublayer @/dev/zero@", scene_text(layer='    subLayers = [@/dev/zero@]'), valid=True, slow=True)
     case("sublayer of itself", scene_text(layer='    subLayers = [@./scene.usda@]'), valid=True, slow=True)
-    for c in file_shapes("USD scenes (bake)", "scene.usda", BAKE + [["info", "{scene.usda}"]]):
+    for c in file_shapes("USD scenes (bake)", "scene.usda", READ_SCENE):
         case(f"scene {c.name}", files={"m.json": MODEL}, subject="scene.usda", folders=c.folders, links=c.links,
              sparse=c.sparse, commands=c.commands)
     return cases

@@ -2,9 +2,10 @@
 the specs in formats/ without importing kescl, and the commands that read each.
 
 Each format registers a generator with :func:`generator`; a generator returns
-:class:`Case` objects, valid controls among them. More formats (tables, USD
-scenes) are added by registering more generators in their own modules and
-importing them in :data:`MODULES`.
+:class:`Case` objects, valid controls among them. ``kescl_formats`` holds the
+text formats (model JSON, captures, journals, CSVs, plans), ``kescl_tables``
+the binary tables, EXR files and USD scenes; a new format registers its
+generator in a module listed in :data:`MODULES`.
 """
 
 from __future__ import annotations

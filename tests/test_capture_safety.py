@@ -89,20 +89,27 @@ def test_two_resumes_of_one_journal_at_once_leave_a_resumable_capture(tmp_path):
 
 
 def test_a_sigkilled_capture_leaves_an_unlocked_lock_that_the_resume_takes_over(tmp_path):
-    """formats/capture.md: a SIGKILLed run cannot remove NAME.capture.lock; the kernel has
-    dropped its flock, so the file (holding the dead run's pid) blocks nothing, and the
-    resume that takes it over removes it when the capture is complete."""
+    """formats/capture.md: a run stopped by SIGTERM removes NAME.capture.lock; a SIGKILLed one
+    cannot, but the kernel has dropped its flock, so the file (holding the dead run's pid)
+    blocks nothing, and the resume that takes it over removes it when the capture is complete."""
     import fcntl
 
     out = tmp_path / "k.capture"
-    proc = subprocess.Popen(KESCL + ["capture", "--port", "sim", "--plan", "specular", "-o", str(out),
-                                     "--sim-speedup", "300"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    _wait_for(lambda: journal_path(out).exists() and journal_path(out).read_bytes().count(b'"sample"') >= 5)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+
+    def run_until(samples, sig, *args):
+        proc = subprocess.Popen(KESCL + ["capture", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_for(lambda: journal_path(out).exists()
+                  and journal_path(out).read_bytes().count(b'"sample"') >= samples)
+        proc.send_signal(sig)
+        return proc.wait(timeout=60), proc.pid
+
+    code, _ = run_until(5, signal.SIGTERM, "--port", "sim", "--plan", "specular", "-o", str(out),
+                        "--sim-speedup", "300")
+    assert code == 130 and journal_path(out).exists() and not lock_path(out).exists()
+    code, pid = run_until(10, signal.SIGKILL, "--resume", str(out))
+    assert code == -signal.SIGKILL
     lock = lock_path(out)
-    assert lock.read_text().strip() == str(proc.pid)            # the dead run's pid, left behind
+    assert lock.read_text().strip() == str(pid)                 # the dead run's pid, left behind
     with open(lock, "rb") as fh:                                 # and not locked by anyone
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         fcntl.flock(fh, fcntl.LOCK_UN)

@@ -67,3 +67,21 @@ def test_full_corpus_one_subprocess_per_case(fmt, tmp_path):
         peak = max(peak, result["peak_rss_bytes"])
     bad = _report(fmt, CORPUS[fmt], rows, peak)
     assert not bad and peak < PEAK_RSS_LIMIT
+
+
+# How README.md's reliability paragraph names each format's count.
+README_NAMES = {"model JSON": "model files", "capture files": "captures", "journals (--resume)": "journals",
+                "CSV (import, eval)": "CSVs", "plans": "plans", "MERL .binary": "MERL `.binary`",
+                "anisotropic .bsdf": "anisotropic `.bsdf`", "EXR tables, env maps": "EXR tables and environment maps",
+                "RGL tensor .bsdf": "RGL tensor files", "USD scenes (bake)": "USD scenes"}
+
+
+def test_readme_states_the_corpus_counts():
+    import re
+
+    text = " ".join((TESTS.parent / "README.md").read_text().split())
+    assert sorted(README_NAMES) == sorted(CORPUS)
+    for fmt, words in README_NAMES.items():
+        m = re.search(rf"(\d[\d,]*) {re.escape(words)}(?!\w)", text)
+        assert m, f"README.md does not give the number of {words}"
+        assert int(m.group(1).replace(",", "")) == sum(not c.slow for c in CORPUS[fmt]), fmt

@@ -97,3 +97,12 @@ def csv_records(text: str, where: str):
     for line, row in csv_rows(text, where):
         if row and not row[0].lstrip().startswith("#") and any(c.strip() for c in row):
             yield line, row
+
+
+def csv_header(records, where: str, needs: str):
+    """The first record of ``csv_records`` (line number, cells): the header, or one sentence
+    when the CSV has none."""
+    try:
+        return next(records)
+    except StopIteration:
+        raise KesclError(f"{where}: the CSV is empty; it needs a header line with {needs}.") from None

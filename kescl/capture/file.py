@@ -289,16 +289,13 @@ CSV_RGB = ("r", "g", "b")
 
 def import_csv(csv_path, out_path) -> Capture:
     """Convert a plain CSV of calibrated BRDF samples into a capture file; refuse bad rows by line."""
-    from kescl.text import csv_records, parse_number, read_text
+    from kescl.text import csv_header, csv_records, parse_number, read_text
 
     csv_path = Path(csv_path)
     where = str(csv_path)
     records = csv_records(read_text(csv_path, "a CSV of samples"), where)
-    try:
-        header_line, names = next(records)
-    except StopIteration:
-        raise KesclError(f"{where} is empty; a CSV needs a header line with theta_i, phi_i, theta_o, "
-                         f"phi_o and value or r, g, b.") from None
+    header_line, names = csv_header(records, where,
+                                    "theta_i, phi_i, theta_o, phi_o and value or r, g, b")
     names = [c.strip().lower() for c in names]
     has_rgb = all(c in names for c in CSV_RGB)
     has_value = "value" in names

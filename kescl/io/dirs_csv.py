@@ -19,15 +19,11 @@ ZENITH = {"theta_i", "theta_o"}
 
 def read_direction_csv(path: str):
     """(header, rows, angles (N, 4) in degrees); errors name the file and line."""
-    from kescl.text import csv_records, parse_number, read_text
+    from kescl.text import csv_header, csv_records, parse_number, read_text
 
     name = "stdin" if path == "-" else path
     reader = csv_records(read_text(path, "a CSV of directions"), name)
-    try:
-        header_line, header = next(reader)
-    except StopIteration:
-        raise KesclError(f"{name}: the CSV is empty; it needs a header row with "
-                         f"{', '.join(ANGLE_COLUMNS)}.") from None
+    header_line, header = csv_header(reader, name, ", ".join(ANGLE_COLUMNS))
     header = [h.strip() for h in header]
     names = [h.lower() for h in header]      # column names are case-insensitive, as import-csv's
     missing = [c for c in ANGLE_COLUMNS if c not in names]

@@ -113,17 +113,19 @@ __kernel void tabulate_aniso(__global const uint* restrict pairs,
     out[o + 2] = f.b;
 }
 
-#ifdef KESCL_GRID
+/* KESCL_NO_GRID (a host define) keeps a grid model on the scalar kernels above:
+ * how the tests hold the fallback to the grid path. */
+#if defined(KESCL_GRID) && !defined(KESCL_NO_GRID)
 /* The per-cell interface (grid.h): GRID_VW cells per work-item. The host lays
- * the cells' rotation-invariant geometry out as 10 planes of n_pad values
- * (st, ct, sd, cd, ix, iy, ci, ox, oy, co; computed in float64, then rounded),
+ * the cells' rotation-invariant geometry out as 13 planes of n_pad values
+ * (grid_in_t's fields in order; computed in float64, then rounded),
  * n_pad a multiple of GRID_VW, the padding repeating the last cell. */
 KINLINE grid_in_t grid_load(__global const REAL* restrict geom, size_t n_pad, size_t g)
 {
     __global const VREAL* v = (__global const VREAL*)(geom + g);
     const size_t s = n_pad / GRID_VW;
     grid_in_t in = { v[0], v[s], v[2 * s], v[3 * s], v[4 * s], v[5 * s], v[6 * s], v[7 * s],
-                     v[8 * s], v[9 * s] };
+                     v[8 * s], v[9 * s], v[10 * s], v[11 * s], v[12 * s] };
     return in;
 }
 

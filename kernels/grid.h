@@ -41,9 +41,11 @@ typedef int16 VINT;
 
 /* One vector of cells as the drivers hand it to a model, in the cell's own
  * frame (rotation 0): h = (st, 0, ct), wi = (ix, iy, ci), wo = (ox, oy, co),
- * cos(theta_d) = wi.h = cd, sin(theta_d) = sd. The rotation R_z(az) turns all
- * three; z components and cd are rotation-invariant. */
-typedef struct { VREAL st, ct, sd, cd, ix, iy, ci, ox, oy, co; } grid_in_t;
+ * cos(theta_d) = wi.h = cd, sin(theta_d) = sd, theta_h = th, and the azimuths
+ * of wi and wo modulo pi, pi and po (in [0, pi)). The rotation R_z(az) turns
+ * all three vectors (adding az to their azimuths); z components, cd and th are
+ * rotation-invariant. */
+typedef struct { VREAL st, ct, sd, cd, ix, iy, ci, ox, oy, co, th, pi, po; } grid_in_t;
 
 typedef struct { VREAL r, g, b; } vrgb_t;
 

@@ -142,19 +142,25 @@ def check_table_values(values: np.ndarray, model: Model) -> None:
                          "negative table cells; nothing was written (please report this model file).")
 
 
+GRID_PLANES = 13  # planes of grid_planes (grid_in_t in kernels/grid.h)
+
+
 def grid_planes(theta_h, theta_d, phi_d) -> np.ndarray:
     """The rotation-invariant geometry of cells (float64), as the grid kernels read it.
 
-    (10, N) planes st, ct, sd, cd, ix, iy, ci, ox, oy, co: the cell in its own
-    frame, h = (st, 0, ct), wi = (ix, iy, ci), wo = (ox, oy, co) (kernels/grid.h).
-    Computed in float64 so that z components near grazing keep their digits.
+    (GRID_PLANES, N) planes st, ct, sd, cd, ix, iy, ci, ox, oy, co, th, pi, po: the cell
+    in its own frame, h = (st, 0, ct), wi = (ix, iy, ci), wo = (ox, oy, co), th = theta_h,
+    pi, po the azimuths of wi and wo modulo pi (kernels/grid.h). Computed in float64 so
+    that z components near grazing keep their digits and no kernel needs an arc tangent.
     """
     st, ct, sd, cd = np.sin(theta_h), np.cos(theta_h), np.sin(theta_d), np.cos(theta_d)
     sp, cp = np.sin(phi_d), np.cos(phi_d)
     dx, dy = sd * cp, sd * sp
     a, b = ct * cd, st * dx
-    return np.stack([st, ct, sd, cd, ct * dx + st * cd, dy, a - b,
-                     -ct * dx + st * cd, -dy, a + b])
+    ix, ox = ct * dx + st * cd, -ct * dx + st * cd
+    th = np.broadcast_to(theta_h, np.shape(st))
+    return np.stack([st, ct, sd, cd, ix, dy, a - b, ox, -dy, a + b, th,
+                     np.mod(np.arctan2(dy, ix), np.pi), np.mod(np.arctan2(-dy, ox), np.pi)])
 
 
 def padded(a: np.ndarray, multiple: int) -> np.ndarray:

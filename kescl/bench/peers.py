@@ -76,7 +76,7 @@ class _Geometry:
         i, j, k, th, td, pd = _computed(tuple(shape), model.iso_mirror_symmetric)
         planes = grid_planes(th, td, pd).astype(np.float32)
         (self.st, self.ct, self.sd, self.cd, self.ix, self.iy, self.ci, self.ox, self.oy,
-         self.co) = [Float(p) for p in planes]
+         self.co, self.th) = [Float(p) for p in planes[:11]]
         n_td, n_pd = shape[1], shape[2]
         self.dest = UInt32(((i * n_td + j) * n_pd + k).astype(np.uint32))
         mirror = n_pd - 1 - k if model.iso_mirror_symmetric else k

@@ -11,3 +11,39 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
     rgb_t f = { d * p[4] + s * p[7], d * p[5] + s * p[8], d * p[6] + s * p[9] };
     return f;
 }
+
+/* The per-cell table interface (grid.h): only the orientation weights (and the
+ * leaf's |sin 4 psi|^c) depend on the rotation; the curves, cos 2 theta_h (as
+ * (ct - st)(ct + st), no cancellation at 45 degrees) and the floored cosine
+ * product are per cell. */
+#define KESCL_GRID 1
+#define GRID_TERMS 1
+
+typedef struct { kes_grid_t d; VREAL scale; } grid_cell_t;
+
+KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p)
+{
+    grid_cell_t c;
+    c.d = kes_grid_cell(in, p);
+    const VREAL cos2h = kv_max((in->ct - in->st) * (in->ct + in->st), (VREAL)R(0.0));
+    c.scale = R(0.5) * cos2h / kv_max(in->ci * in->co, (VREAL)p[13]);
+    return c;
+}
+
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+{
+    const VREAL r = kv_rcp_pos(kes_grid_inv(&c->d, ca, sa));
+#ifdef KES_NO_CORRECTION
+    t[0] = r;
+#else
+    t[0] = kes_grid_leaf(&c->d, ca, sa, p) * r;
+#endif
+}
+
+KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)
+{
+    const VREAL s = c->scale * mean[0];
+    const REAL d = K_INV_PI;
+    vrgb_t f = { d * p[4] + s * p[7], d * p[5] + s * p[8], d * p[6] + s * p[9] };
+    return f;
+}

@@ -70,3 +70,78 @@ KINLINE REAL kes_rho(REAL hx, REAL hy, REAL hz, __global const REAL* restrict p)
 #endif
 #undef KES_AFTER
 }
+
+/* The distribution on the table grid (grid.h). theta_h is per cell (the host's
+ * th plane), so the node interpolation (20 gathers), the four reciprocals, the
+ * blend weight, the pole floor and the leaf's contrast are per cell; psi = phi_h
+ * is the fabric rotation az itself (h = R_z(az) (st, 0, ct)), uniform across the
+ * vector, so the orientation weights and |sin 4 psi|^c are scalars per rotation.
+ * Per rotation and cell: 4 multiply-adds, a max and (with the leaf) one more. */
+#ifdef KES_NO_CORRECTION
+#define KES_GRID_TABLES 16
+#else
+#define KES_GRID_TABLES 20
+#endif
+
+typedef struct {
+    VREAL e0, e45, e90, e135;  /* keep * e_k: the reciprocals times the blend's 1 - beta */
+    VREAL mix;                 /* beta / 4 * sum_k e_k: the blended-out part, psi-independent */
+    VREAL floor;               /* min_k e_k / pole_cap (pole rule) */
+#ifndef KES_NO_CORRECTION
+    VREAL leaf;                /* a keep v(theta_h): the four-leaf term's per-cell factor */
+#endif
+} kes_grid_t;
+
+KINLINE kes_grid_t kes_grid_cell(const grid_in_t* in, __global const REAL* restrict p)
+{
+    const REAL nint = p[0];
+    const VREAL u = kv_min(kv_max(in->th * p[1], (VREAL)R(0.0)), (VREAL)nint);
+    const VINT iv = VINT_OF(kv_min(u, (VREAL)(nint - R(1.0))));  /* u >= 0: truncation is floor */
+    const VREAL t = u - VREAL_OF(iv), s = R(1.0) - t;
+    const VREAL b0 = s * s * s, b1 = R(3.0) * s * s * t, b2 = R(3.0) * s * t * t, b3 = t * t * t;
+    /* The coefficients of each lane's interval, gathered lane by lane (no vector gather in
+     * OpenCL C; once per cell, so it is not the hot loop). */
+    const int n = (int)nint;
+    __attribute__((aligned(sizeof(VREAL)))) REAL cf[KES_GRID_TABLES][GRID_VW];
+    __attribute__((aligned(sizeof(int16)))) int il[GRID_VW];
+    *(int16*)il = convert_int16(iv);
+    for (int l = 0; l < GRID_VW; l++) {
+        __global const REAL* restrict q = p + KES_NODE0 + il[l];
+        for (int m = 0; m < KES_GRID_TABLES; m++) cf[m][l] = q[m * n];
+    }
+#define KES_VCUBIC(k) (*(VREAL*)cf[4 * (k)] * b0 + *(VREAL*)cf[4 * (k) + 1] * b1 \
+                       + *(VREAL*)cf[4 * (k) + 2] * b2 + *(VREAL*)cf[4 * (k) + 3] * b3)
+    const VREAL e0 = kv_exp(KES_VCUBIC(0)), e45 = kv_exp(KES_VCUBIC(1));
+    const VREAL e90 = kv_exp(KES_VCUBIC(2)), e135 = kv_exp(KES_VCUBIC(3));
+    /* the mirror blend as in kes_rho, sin^2 theta_h = st^2 */
+    const VREAL x = kv_min(in->st * in->st * p[2], (VREAL)R(1.0));
+    const VREAL keep = x * (R(2.0) - x);
+    kes_grid_t g;
+    g.e0 = keep * e0; g.e45 = keep * e45; g.e90 = keep * e90; g.e135 = keep * e135;
+    g.mix = R(0.25) * (R(1.0) - keep) * ((e0 + e45) + (e90 + e135));
+    g.floor = kv_min(kv_min(e0, e45), kv_min(e90, e135)) * p[3];
+#ifndef KES_NO_CORRECTION
+    g.leaf = p[10] * keep * KES_VCUBIC(4);
+#endif
+#undef KES_VCUBIC
+    return g;
+}
+
+/* 1 / rho without the leaf at the rotation (ca, sa) = (cos psi, sin psi): eq. (1), floored */
+KINLINE VREAL kes_grid_inv(const kes_grid_t* g, REAL ca, REAL sa)
+{
+    const REAL pp = ca + sa, mm = ca - sa;                 /* orientation weights: uniform */
+    const REAL w0 = ca * ca * mm * pp, w45 = ca * sa * pp * pp;
+    const REAL w90 = -(sa * sa * mm * pp), w135 = -(ca * sa * mm * mm);
+    const VREAL inv = g->mix + w0 * g->e0 + w45 * g->e45 + w90 * g->e90 + w135 * g->e135;  /* eq. (1) */
+    return kv_max(inv, g->floor);                                                     /* pole rule */
+}
+
+#ifndef KES_NO_CORRECTION
+/* 1 + a keep v |sin 4 psi|^c (eq. 3); the power is uniform per rotation */
+KINLINE VREAL kes_grid_leaf(const kes_grid_t* g, REAL ca, REAL sa, __global const REAL* restrict p)
+{
+    const REAL sin4 = R(4.0) * ca * sa * (ca - sa) * (ca + sa);
+    return R(1.0) + g->leaf * k_pow(sin4 < R(0.0) ? -sin4 : sin4, p[11]);
+}
+#endif

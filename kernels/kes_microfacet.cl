@@ -69,3 +69,103 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
     rgb_t f = { d * p[4] + s * p[7], d * p[5] + s * p[8], d * p[6] + s * p[9] };
     return f;
 }
+
+/* The per-cell table interface (grid.h), in the specialised programs (one
+ * masking; the general program of a fit tabulates nothing and keeps the scalar
+ * path). Per cell: the distribution's invariants (kes_dist.h), Fresnel of
+ * cos theta_d, and for V-cavity masking the whole of F G / (4 ci co), which
+ * depends on ci, co, cd and h_z alone. Smith's B depends on each direction's
+ * azimuth, which the rotation shifts: per cell its table row (from cos theta)
+ * and the direction's azimuth in table columns, per rotation the column index
+ * and four gathers per direction. */
+#if defined(KES_NO_SMITH) || defined(KES_NO_VCAVITY)
+#define KESCL_GRID 1
+#define GRID_TERMS 1
+
+#ifdef KES_NO_SMITH
+typedef struct { kes_grid_t d; VREAL spec; } grid_cell_t;
+#else
+typedef struct { kes_grid_t d; VREAL F, ci, co, ai, ao, vi, vo; VINT rowi, rowo; } grid_cell_t;
+
+/* B at table row offset row (+ fraction a to the next row) and column position v (in
+ * [0, 2 KES_MASK_NP): the azimuth mod 2 pi, folded here to mod pi): kes_backfacing's bilinear
+ * read, lane by lane gathers */
+KINLINE VREAL kes_grid_backfacing(VINT row, VREAL a, VREAL v0, __global const REAL* restrict t)
+{
+    const VREAL np = (VREAL)(REAL)KES_MASK_NP;
+    const VREAL v = kv_min(kv_max(v0 >= np ? v0 - np : v0, (VREAL)R(0.0)), np);
+    const VINT j = VINT_OF(kv_min(v, (VREAL)(REAL)(KES_MASK_NP - 1)));
+    const VREAL b = v - VREAL_OF(j);
+    __attribute__((aligned(sizeof(int16)))) int il[GRID_VW];
+    *(int16*)il = convert_int16(row + j);
+    __attribute__((aligned(sizeof(VREAL)))) REAL q[4][GRID_VW];
+    for (int l = 0; l < GRID_VW; l++) {
+        __global const REAL* restrict e = t + il[l];
+        q[0][l] = e[0]; q[1][l] = e[1]; q[2][l] = e[KES_MASK_NP + 1]; q[3][l] = e[KES_MASK_NP + 2];
+    }
+    const VREAL row0 = *(VREAL*)q[0] + b * (*(VREAL*)q[1] - *(VREAL*)q[0]);
+    const VREAL row1 = *(VREAL*)q[2] + b * (*(VREAL*)q[3] - *(VREAL*)q[2]);
+    return row0 + a * (row1 - row0);
+}
+#endif
+
+KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p)
+{
+    grid_cell_t c;
+    c.d = kes_grid_cell(in, p);
+    const VREAL cd = kv_min(kv_max(in->cd, (VREAL)K_TINY), (VREAL)R(1.0));
+    const VREAL F = kv_fresnel_dielectric(cd, p[12]);
+#ifdef KES_NO_SMITH
+    const VREAL den = kv_max(R(4.0) * in->ci * in->co,
+                             R(2.0) * cd * kv_max(in->ci, in->co) / kv_max(in->ct, (VREAL)K_TINY));
+    c.spec = F / kv_max(den, (VREAL)p[13]);
+#else
+    c.F = F; c.ci = in->ci; c.co = in->co;
+    const REAL rows = (REAL)(KES_MASK_NT - 1), cols = R(7.639437268410976);  /* 24 / pi */
+    const VREAL ui = (R(1.0) - kv_min(kv_max(in->ci, (VREAL)R(0.0)), (VREAL)R(1.0))) * rows;
+    const VREAL uo = (R(1.0) - kv_min(kv_max(in->co, (VREAL)R(0.0)), (VREAL)R(1.0))) * rows;
+    const VINT ii = VINT_OF(kv_min(ui, (VREAL)(rows - R(1.0))));
+    const VINT io = VINT_OF(kv_min(uo, (VREAL)(rows - R(1.0))));
+    c.ai = ui - VREAL_OF(ii); c.ao = uo - VREAL_OF(io);
+    c.rowi = ii * (KES_MASK_NP + 1); c.rowo = io * (KES_MASK_NP + 1);
+    c.vi = in->pi * cols; c.vo = in->po * cols;
+#endif
+    return c;
+}
+
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+{
+    const VREAL inv = kes_grid_inv(&c->d, ca, sa);
+#ifdef KES_NO_SMITH
+    const VREAL r = kv_rcp_pos(inv);
+#else
+    /* the rotation's azimuth mod pi in table columns (uniform), as kes_backfacing finds it */
+    const REAL flip = sa < R(0.0) ? R(-1.0) : R(1.0);
+    const REAL xs = ca * flip, ax = xs < R(0.0) ? -xs : xs;
+    const REAL from_x = k_polar_angle(sa * flip, ax);
+    const REAL vaz = (xs < R(0.0) ? K_PI - from_x : from_x) * R(7.639437268410976);
+    __global const REAL* restrict tab = p + KES_NODE0 + 20 * (int)p[0];
+    const VREAL bi = kes_grid_backfacing(c->rowi, c->ai, c->vi + vaz, tab);
+    const VREAL bo = kes_grid_backfacing(c->rowo, c->ao, c->vo + vaz, tab);
+    const VREAL den = R(4.0) * (c->ci * c->co + (bi * c->co + bo * c->ci));
+    const VREAL r = kv_rcp_pos(inv * kv_max(den, (VREAL)p[13]));
+#endif
+#ifdef KES_NO_CORRECTION
+    t[0] = r;
+#else
+    t[0] = kes_grid_leaf(&c->d, ca, sa, p) * r;
+#endif
+}
+
+KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)
+{
+#ifdef KES_NO_SMITH
+    const VREAL s = c->spec * mean[0];
+#else
+    const VREAL s = c->F * mean[0];
+#endif
+    const REAL d = K_INV_PI;
+    vrgb_t f = { d * p[4] + s * p[7], d * p[5] + s * p[8], d * p[6] + s * p[9] };
+    return f;
+}
+#endif

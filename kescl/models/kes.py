@@ -105,6 +105,8 @@ MASKING = ("smith", "v-cavity")  # kes-microfacet's masking choices
 DEFAULT_MASKING = "v-cavity"  # until the fitter reuses the Smith table (formats/model.md)
 MASK_NT = 46  # Smith table: the direction's cos(theta) at 1, 44/45, ..., 0 (dense toward grazing)
 MASK_NP = 24  # ... times phi at 0, 7.5, ..., 172.5 degrees (D is pi-periodic), plus a wrap column
+LOBE_PSI_SAMPLES = 1440  # psi samples per half turn measuring the lobe's width (0.125 degree)
+GGX_HALF_MAX_WIDTH = 2.0 * math.sqrt(math.sqrt(2.0) - 1.0)  # FWHM of 1 / (1 + x^2)^2: 1.287
 
 
 def _kes_schema(extra: tuple[Param, ...] = ()) -> tuple[Param, ...]:
@@ -440,6 +442,20 @@ class _KesBase(Model):
 
     def poles(self) -> np.ndarray:
         return self.curves.poles()
+
+    def lobe_azimuth_width(self) -> float:
+        """The narrowest width of rho(theta_h, psi) in psi, over the theta_h where rho's peak
+        is above 1e-6 of its largest (below that no table cell counts): its full width at
+        half maximum over 1.287, which for GGX's grazing profile 1 / (1 + psi^2 / w^2)^2 is
+        w = alpha_lo / alpha_hi (the GGX model's rule). Where the pole rule is active
+        (poles()) rho has kinks in psi and the rotation average converges only
+        algebraically, which no width describes (BENCHMARKS.md)."""
+        theta = np.radians(np.arange(0.25, 90.0, 0.5))[:, None]
+        psi = (np.arange(LOBE_PSI_SAMPLES) + 0.5) * (math.pi / LOBE_PSI_SAMPLES)
+        rho = self.curves.rho_at(theta, np.sin(theta) * np.cos(psi), np.sin(theta) * np.sin(psi))
+        peak = rho.max(axis=1)
+        width = np.mean(rho >= 0.5 * peak[:, None], axis=1) * (math.pi / GGX_HALF_MAX_WIDTH)
+        return float(min(1.0, width[peak >= 1e-6 * peak.max()].min()))
 
     def _pack(self, z: float, eta: float, cos_floor: float) -> np.ndarray:
         cv, p = self.curves, self.params

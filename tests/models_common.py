@@ -66,3 +66,29 @@ def write_aniso(path, model, shape, reciprocal=True, precision="float32", show_p
     write_aniso_slabs(path, shape, reciprocal, iter_slabs(model, shape, reciprocal, precision,
                                                           show_progress))
     return {**symmetry_savings(model, shape, reciprocal), "bytes": aniso_size(shape)}
+
+
+# The models with the per-cell grid table kernels (kernels/grid.h), and every switch of
+# their specialised programs: the KES leaf term, the paper form's grazing cap, both maskings.
+GRID_MODELS = ("ggx-aniso", "ward-aniso", "ashikhmin-shirley", "kes", "kes-microfacet")
+KES_GRID_VARIANTS = [("kes", {}), ("kes", {"correction_a": 4.0}), ("kes", {"cos_floor": 0.05}),
+                     ("kes-microfacet", {}), ("kes-microfacet", {"correction_a": 4.0}),
+                     ("kes-microfacet", {"masking": "smith"}),
+                     ("kes-microfacet", {"masking": "smith", "correction_a": 4.0})]
+GRID_VARIANTS = [(name, {}) for name in GRID_MODELS[:3]] + KES_GRID_VARIANTS
+
+
+def variant_model(name, params):
+    from kescl.presets import example_model
+
+    model = example_model(name)
+    return model.with_params(**params) if params else model
+
+
+def scalar_tables(model):
+    """The same model with its tables on the scalar kescl_brdf kernels (the fallback of models
+    without the grid interface): its programs are built with KESCL_NO_GRID."""
+    cls = type(model)
+    defines = property(lambda self: (*super(scalar, self).kernel_defines, "KESCL_NO_GRID"))
+    scalar = type("Scalar" + cls.__name__, (cls,), {"kernel_defines": defines})
+    return scalar(model.to_dict()["params"], source=model.source)

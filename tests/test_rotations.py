@@ -7,7 +7,7 @@ from kescl import geometry as geo
 from kescl.bench.rotations import STRONG_LOBES, converged_reference, max_rel_err, strong_lobe
 from kescl.models import MODELS
 from kescl.presets import EXAMPLE_FILES, example_model
-from kescl.tabulate import DEFAULT_AZIMUTHS, computed_cells, rotations_for, tabulate_iso
+from kescl.tabulate import DEFAULT_AZIMUTHS, computed_cells, rotation_rule, rotations_for, tabulate_iso
 
 REDUCED = (30, 30, 60)
 BOUND = 1e-5
@@ -50,7 +50,7 @@ def test_count_grows_with_anisotropy_and_is_recorded():
     counts = [rotations_for(ggx(dict(alpha_x=a, alpha_y=0.5))) for a in (0.5, 0.1, 0.02, 0.005)]
     assert counts == sorted(counts) and counts[0] < counts[-1]
     assert all(n % 32 == 0 for n in counts)
-    assert rotations_for(example_model("kes")) == DEFAULT_AZIMUTHS  # no rule: the default
+    assert rotation_rule(example_model("kes")) == f"lobe width {example_model('kes').lobe_azimuth_width():.3g}"
     table = tabulate_iso(ggx(dict(alpha_x=0.02, alpha_y=0.5)), shape=(6, 6, 12), show_progress=False)
     assert table.meta["n_azimuth"] == counts[2] and table.meta["azimuth_rule"] == "lobe width 0.04"
     given = tabulate_iso(ggx(), 40, shape=(6, 6, 12), show_progress=False)

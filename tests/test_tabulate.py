@@ -6,11 +6,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from kescl import geometry as geo
 from kescl.models import model_from_dict
 from kescl.presets import EXAMPLE_FILES, example_model
 from kescl.tabulate import computed_cells, tabulate_iso, tabulate_iso_reference
 
-from models_common import rel_err, table_rel_err
+from models_common import KES_GRID_VARIANTS, rel_err, scalar_tables, table_rel_err, variant_model
 
 SMALL = (30, 30, 60)
 
@@ -97,7 +98,45 @@ def test_whole_merl_grid_matches_reference(name, precision, bound):
     assert rel_err(table.rgb[i, j, k], ref, floor) < bound
 
 
-@pytest.mark.parametrize("name", ["ggx-aniso", "ward-aniso", "ashikhmin-shirley"])
+def every_cell_error(model, precision, shape):
+    table = tabulate_iso(model, 8, precision, shape=shape, show_progress=False)
+    i, j, k, _ = computed_cells(model, shape)
+    ref = np.concatenate([tabulate_iso_reference(model, i[s], j[s], k[s], 8, shape)
+                          for s in np.array_split(np.arange(len(i)), 8)])
+    return rel_err(table.rgb[i, j, k], ref, 0.0 if precision == "float64" else 1e-6)
+
+
+@pytest.mark.parametrize("name, params", KES_GRID_VARIANTS)
+@pytest.mark.parametrize("precision, bound", [("float32", 1e-5), ("float64", 1e-10)])
+def test_kes_grid_programs_match_reference_on_every_cell(name, params, precision, bound):
+    """Every switch of the KES grid kernels (leaf term, grazing cap, masking), every cell of a
+    reduced grid; the full grid in the slow suite (float64 bound: see the test above)."""
+    assert every_cell_error(variant_model(name, params), precision, SMALL) < bound
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, params", KES_GRID_VARIANTS)
+@pytest.mark.parametrize("precision, bound", [("float32", 1e-5), ("float64", 1e-10)])
+def test_kes_grid_programs_match_reference_on_the_full_grid(name, params, precision, bound):
+    assert every_cell_error(variant_model(name, params), precision, geo.MERL_SHAPE) < bound
+
+
+@pytest.mark.parametrize("name, params", [("ggx-aniso", {}), *KES_GRID_VARIANTS[1::2]])
+def test_scalar_fallback_makes_the_grid_paths_table(name, params):
+    """The kescl_brdf kernels (models without the grid interface) still tabulate, and agree."""
+    from kescl.cl.context import program_for
+    from kescl.tabulate import grid_kernels
+
+    model = variant_model(name, params)
+    scalar = scalar_tables(model)
+    assert grid_kernels(program_for(model, False, specialise=True))
+    assert not grid_kernels(program_for(scalar, False, specialise=True))
+    grid = tabulate_iso(model, 8, shape=SMALL, show_progress=False).rgb
+    fallback = tabulate_iso(scalar, 8, shape=SMALL, show_progress=False).rgb
+    assert rel_err(fallback, grid) < 1e-5 and np.array_equal(fallback == 0, grid == 0)
+
+
+@pytest.mark.parametrize("name", ["ggx-aniso", "ward-aniso", "ashikhmin-shirley", "kes", "kes-microfacet"])
 @pytest.mark.parametrize("bad", [-0.5, np.nan, np.inf])
 def test_grid_kernel_refuses_non_finite_or_negative_values(name, bad):
     """The grid path checks its values on the device: a broken parameter vector (bypassing

@@ -10,12 +10,18 @@ left as a call (PoCL 3.0 does not inline its math builtins)."""
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from kescl.presets import EXAMPLE_FILES
+from models_common import GRID_VARIANTS, KES_GRID_VARIANTS
 
-VARIANTS = [(name, 0.0) for name in sorted(EXAMPLE_FILES)] + [("kes", 4.0), ("kes-microfacet", 4.0)]
+TESTS = str(Path(__file__).parent)
+# The models below run their tables on the scalar kescl_brdf kernels (the fallback of a
+# model without the grid interface, and the function every fit evaluates).
+SCALAR = ("import sys\n"
+          f"sys.path.insert(0, {TESTS!r})\n"
+          "from models_common import scalar_tables, variant_model\n")
 
 
 def assert_vectorises(script, tmp_path):
@@ -29,9 +35,6 @@ def assert_vectorises(script, tmp_path):
     return remarks
 
 
-GRID_MODELS = ("ggx-aniso", "ward-aniso", "ashikhmin-shirley")
-
-
 def assert_call_free(script, tmp_path, kernel):
     env = {**os.environ, "POCL_VECTORIZER_REMARKS": "1", "POCL_CACHE_DIR": str(tmp_path)}
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
@@ -43,38 +46,31 @@ def assert_call_free(script, tmp_path, kernel):
     assert not calls, calls[:5]
 
 
-@pytest.mark.parametrize("name", GRID_MODELS)
+@pytest.mark.parametrize("name, params", GRID_VARIANTS)
 @pytest.mark.parametrize("precision", ["float32", "float64"])
-def test_grid_table_kernels_are_call_free(name, precision, tmp_path):
-    assert_call_free("from kescl.presets import example_model\n"
-                     "from kescl.tabulate import tabulate_iso\n"
-                     f"tabulate_iso(example_model('{name}'), 3, '{precision}', shape=(8, 8, 16), "
-                     "show_progress=False)\n", tmp_path, "tabulate_iso_grid")
-    assert_call_free("from kescl.presets import example_model\n"
-                     "from kescl.tabulate_aniso import tabulate_aniso\n"
-                     f"tabulate_aniso(example_model('{name}'), (2, 4, 2, 4), precision='{precision}')\n",
+def test_grid_table_kernels_are_call_free(name, params, precision, tmp_path):
+    model = ("import sys\n"
+             f"sys.path.insert(0, {TESTS!r})\n"
+             "from models_common import variant_model\n"
+             f"model = variant_model('{name}', {params!r})\n")
+    assert_call_free(model + "from kescl.tabulate import tabulate_iso\n"
+                     f"tabulate_iso(model, 3, '{precision}', shape=(8, 8, 16), show_progress=False)\n",
+                     tmp_path, "tabulate_iso_grid")
+    assert_call_free(model + "from kescl.tabulate_aniso import tabulate_aniso\n"
+                     f"tabulate_aniso(model, (2, 4, 2, 4), precision='{precision}')\n",
                      tmp_path / "aniso", "tabulate_aniso_grid")
 
 
-@pytest.mark.parametrize("name, correction_a", [v for v in VARIANTS if v[0] not in GRID_MODELS])
-def test_tabulate_kernel_vectorises(name, correction_a, tmp_path):
-    tweak = f".with_params(correction_a={correction_a})" if name.startswith("kes") else ""
-    assert_vectorises("from kescl.presets import example_model\n"
-                      "from kescl.tabulate import tabulate_iso\n"
-                      f"tabulate_iso(example_model('{name}'){tweak}, 1, shape=(8, 8, 16), "
-                      "show_progress=False)\n", tmp_path)
-
-
-def test_smith_table_kernel_vectorises(tmp_path):
-    """The presets' kes-microfacet uses V-cavity masking; the Smith program must vectorise too."""
-    assert_vectorises("from kescl.presets import example_model\n"
-                      "from kescl.tabulate import tabulate_iso\n"
-                      "tabulate_iso(example_model('kes-microfacet').with_params(masking='smith'), 1, "
+@pytest.mark.parametrize("name, params", KES_GRID_VARIANTS)
+def test_scalar_table_kernel_vectorises(name, params, tmp_path):
+    """kescl_brdf of every KES program (what fits evaluate, and the tables' fallback)."""
+    assert_vectorises(SCALAR + "from kescl.tabulate import tabulate_iso\n"
+                      f"tabulate_iso(scalar_tables(variant_model('{name}', {params!r})), 1, "
                       "shape=(8, 8, 16), show_progress=False)\n", tmp_path)
 
 
 def test_anisotropic_table_kernel_vectorises(tmp_path):
-    remarks = assert_vectorises("from kescl.presets import example_model\n"
-                                "from kescl.tabulate_aniso import tabulate_aniso\n"
-                                "tabulate_aniso(example_model('kes'), (2, 4, 2, 4))\n", tmp_path)
+    remarks = assert_vectorises(SCALAR + "from kescl.tabulate_aniso import tabulate_aniso\n"
+                                "tabulate_aniso(scalar_tables(variant_model('kes', {})), (2, 4, 2, 4))\n",
+                                tmp_path)
     assert "'_pocl_kernel_tabulate_aniso' inlined" in remarks

@@ -107,8 +107,10 @@ KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict
     return c;
 }
 
-KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
+                        __global const REAL* restrict p)
 {
+    const REAL ca = u[0], sa = u[1];  /* cos, sin of the rotation (Model.grid_rotation_values) */
     const REAL e = p[0] * ca * ca + p[1] * sa * sa;          /* uniform per rotation */
     const VREAL half_exp = c->quarter_log_hz2 * e;
     const VREAL h = half_exp > AS_HALF_EXP_MIN ? kv_exp(half_exp) : (VREAL)R(0.0);

@@ -153,7 +153,8 @@ KINLINE uint grid_store(__global REAL* restrict out, __global const uint* restri
 
 /* The isotropic MERL average in one launch: each work-item takes GRID_VW
  * cells, computes their invariants once, loops over all n_az rotations
- * (cos_az, sin_az) summing the model's terms in registers (in blocks of
+ * (rot + r * rot_stride: the model's per-rotation values, Model.grid_rotation_values)
+ * summing the model's terms in registers (in blocks of
  * `block` rotations, so float32 rounding grows as 2 sqrt(n_az), not n_az),
  * and writes RGB straight into the full table (n_th, n_td, n_pd, 3) at dest
  * and, when the phi_d axis is folded, at its mirror dest2 (else dest2 = dest).
@@ -162,7 +163,7 @@ KINLINE uint grid_store(__global REAL* restrict out, __global const uint* restri
  * so the host need not scan the table. */
 __kernel void tabulate_iso_grid(__global const REAL* restrict geom, const uint n_pad,
                                 __global const uint* restrict dest, __global const uint* restrict dest2,
-                                __global const REAL* restrict cos_az, __global const REAL* restrict sin_az,
+                                __global const REAL* restrict rot, const uint rot_stride,
                                 const uint n_az, const uint block,
                                 __global const REAL* restrict p, __global REAL* restrict out,
                                 __global uint* restrict bad)
@@ -176,7 +177,7 @@ __kernel void tabulate_iso_grid(__global const REAL* restrict geom, const uint n
         const uint r1 = r0 + block < n_az ? r0 + block : n_az;
         for (int m = 0; m < GRID_TERMS; m++) part[m] = (VREAL)R(0.0);
         for (uint r = r0; r < r1; r++) {
-            grid_terms(t, &cell, cos_az[r], sin_az[r], p);
+            grid_terms(t, &cell, rot + r * rot_stride, p);
             for (int m = 0; m < GRID_TERMS; m++) part[m] += t[m];
         }
         for (int m = 0; m < GRID_TERMS; m++) sum[m] += part[m];
@@ -189,14 +190,14 @@ __kernel void tabulate_iso_grid(__global const REAL* restrict geom, const uint n
 }
 
 /* One theta_h slab of the anisotropic table: GRID_VW (theta_d, phi_d) pairs
- * per work-item, their invariants once, then every computed phi_h bin k
- * (cos_ph, sin_ph) written to out[k][dest] ((n_k, n_td * n_pd, 3) block) and,
+ * per work-item, their invariants once, then every computed phi_h bin k (its
+ * rotation values at rot + k * rot_stride) written to out[k][dest] ((n_k, n_td * n_pd, 3) block) and,
  * when `mirror`, also to out[n_k + k][dest + n_pad]: the host puts each pair's
  * mirror destination (phi_d reversed) there, so the bins that mirror symmetry
  * fills need no copy on the host. */
 __kernel void tabulate_aniso_grid(__global const REAL* restrict geom, const uint n_pad,
                                   __global const uint* restrict dest,
-                                  __global const REAL* restrict cos_ph, __global const REAL* restrict sin_ph,
+                                  __global const REAL* restrict rot, const uint rot_stride,
                                   const uint n_k, const uint slab_cells, const uint mirror,
                                   __global const REAL* restrict p, __global REAL* restrict out)
 {
@@ -205,7 +206,7 @@ __kernel void tabulate_aniso_grid(__global const REAL* restrict geom, const uint
     const grid_cell_t cell = grid_cell(&in, p);
     VREAL t[GRID_TERMS];
     for (uint k = 0; k < n_k; k++) {
-        grid_terms(t, &cell, cos_ph[k], sin_ph[k], p);
+        grid_terms(t, &cell, rot + k * rot_stride, p);
         const vrgb_t f = grid_value(t, &cell, p);
         grid_store(out, dest, g, (size_t)k * slab_cells, f);
         if (mirror) grid_store(out, dest + n_pad, g, (size_t)(n_k + k) * slab_cells, f);

@@ -54,8 +54,10 @@ KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict
     return c;
 }
 
-KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
+                        __global const REAL* restrict p)
 {
+    const REAL ca = u[0], sa = u[1];  /* cos, sin of the rotation (Model.grid_rotation_values) */
     const REAL iax2 = R(1.0) / (p[0] * p[0]), iay2 = R(1.0) / (p[1] * p[1]);  /* uniform: hoisted */
     const int x_lo = p[0] <= p[1];
     /* w_hi = s1 wx0 + c1 wy0: the rotated y component when ax is the smaller, else x */

@@ -12,16 +12,18 @@
  *   typedef struct { ... } grid_cell_t;          per-cell invariants (VREAL fields)
  *   #define GRID_TERMS n                         rotation-dependent terms (n >= 1)
  *   KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p);
- *   KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa,
+ *   KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
  *                           __global const REAL* restrict p);
  *   KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c,
  *                             __global const REAL* restrict p);
  *
- * grid_terms gives the terms at the fabric rotation (cos, sin) = (ca, sa); the
- * drivers sum them over the rotations (the isotropic table) or take one (the
- * anisotropic table's phi_h bin) and grid_value turns their mean into RGB.
- * The rotation is uniform across the vector, so what depends on it alone is
- * scalar. Models without KESCL_GRID keep the scalar kescl_brdf path.
+ * grid_terms gives the terms at one fabric rotation, whose values u the host
+ * computes once per table (Model.grid_rotation_values: by default u = (cos, sin)
+ * of the rotation; a model puts there whatever depends on the rotation alone,
+ * since scalar work per rotation competes with the vector work for the same
+ * units); the drivers sum the terms over the rotations (the isotropic table) or
+ * take one (the anisotropic table's phi_h bin) and grid_value turns their mean
+ * into RGB. Models without KESCL_GRID keep the scalar kescl_brdf path.
  */
 #define GRID_VW 16
 

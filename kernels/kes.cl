@@ -13,7 +13,7 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
 }
 
 /* The per-cell table interface (grid.h): only the orientation weights (and the
- * leaf's |sin 4 psi|^c) depend on the rotation; the curves, cos 2 theta_h (as
+ * leaf's |sin 4 psi|^c, both from the host) depend on the rotation; the curves, cos 2 theta_h (as
  * (ct - st)(ct + st), no cancellation at 45 degrees) and the floored cosine
  * product are per cell. */
 #define KESCL_GRID 1
@@ -30,13 +30,14 @@ KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict
     return c;
 }
 
-KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
+                        __global const REAL* restrict p)
 {
-    const VREAL r = kv_rcp_pos(kes_grid_inv(&c->d, ca, sa));
+    const VREAL r = kv_rcp_pos(kes_grid_inv(&c->d, u));
 #ifdef KES_NO_CORRECTION
     t[0] = r;
 #else
-    t[0] = kes_grid_leaf(&c->d, ca, sa, p) * r;
+    t[0] = kes_grid_leaf(&c->d, u) * r;
 #endif
 }
 

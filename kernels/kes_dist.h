@@ -74,9 +74,11 @@ KINLINE REAL kes_rho(REAL hx, REAL hy, REAL hz, __global const REAL* restrict p)
 /* The distribution on the table grid (grid.h). theta_h is per cell (the host's
  * th plane), so the node interpolation (20 gathers), the four reciprocals, the
  * blend weight, the pole floor and the leaf's contrast are per cell; psi = phi_h
- * is the fabric rotation az itself (h = R_z(az) (st, 0, ct)), uniform across the
- * vector, so the orientation weights and |sin 4 psi|^c are scalars per rotation.
- * Per rotation and cell: 4 multiply-adds, a max and (with the leaf) one more. */
+ * is the fabric rotation az itself (h = R_z(az) (st, 0, ct)), so the orientation
+ * weights and |sin 4 psi|^c depend on the rotation alone: the host computes them
+ * once per table (kes.py grid_rotation_values: u = w_0, w_45, w_90, w_135,
+ * |sin 4 psi|^c, psi mod pi in Smith-table columns). Per rotation and cell:
+ * 4 multiply-adds, a max and (with the leaf) one more. */
 #ifdef KES_NO_CORRECTION
 #define KES_GRID_TABLES 16
 #else
@@ -127,21 +129,17 @@ KINLINE kes_grid_t kes_grid_cell(const grid_in_t* in, __global const REAL* restr
     return g;
 }
 
-/* 1 / rho without the leaf at the rotation (ca, sa) = (cos psi, sin psi): eq. (1), floored */
-KINLINE VREAL kes_grid_inv(const kes_grid_t* g, REAL ca, REAL sa)
+/* 1 / rho without the leaf at the rotation with values u: eq. (1), floored */
+KINLINE VREAL kes_grid_inv(const kes_grid_t* g, __global const REAL* restrict u)
 {
-    const REAL pp = ca + sa, mm = ca - sa;                 /* orientation weights: uniform */
-    const REAL w0 = ca * ca * mm * pp, w45 = ca * sa * pp * pp;
-    const REAL w90 = -(sa * sa * mm * pp), w135 = -(ca * sa * mm * mm);
-    const VREAL inv = g->mix + w0 * g->e0 + w45 * g->e45 + w90 * g->e90 + w135 * g->e135;  /* eq. (1) */
-    return kv_max(inv, g->floor);                                                     /* pole rule */
+    const VREAL inv = g->mix + u[0] * g->e0 + u[1] * g->e45 + u[2] * g->e90 + u[3] * g->e135;  /* eq. (1) */
+    return kv_max(inv, g->floor);                                                         /* pole rule */
 }
 
 #ifndef KES_NO_CORRECTION
-/* 1 + a keep v |sin 4 psi|^c (eq. 3); the power is uniform per rotation */
-KINLINE VREAL kes_grid_leaf(const kes_grid_t* g, REAL ca, REAL sa, __global const REAL* restrict p)
+/* 1 + a keep v |sin 4 psi|^c (eq. 3) */
+KINLINE VREAL kes_grid_leaf(const kes_grid_t* g, __global const REAL* restrict u)
 {
-    const REAL sin4 = R(4.0) * ca * sa * (ca - sa) * (ca + sa);
-    return R(1.0) + g->leaf * k_pow(sin4 < R(0.0) ? -sin4 : sin4, p[11]);
+    return R(1.0) + g->leaf * u[4];
 }
 #endif

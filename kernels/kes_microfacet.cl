@@ -133,17 +133,14 @@ KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict
     return c;
 }
 
-KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
+                        __global const REAL* restrict p)
 {
-    const VREAL inv = kes_grid_inv(&c->d, ca, sa);
+    const VREAL inv = kes_grid_inv(&c->d, u);
 #ifdef KES_NO_SMITH
     const VREAL r = kv_rcp_pos(inv);
 #else
-    /* the rotation's azimuth mod pi in table columns (uniform), as kes_backfacing finds it */
-    const REAL flip = sa < R(0.0) ? R(-1.0) : R(1.0);
-    const REAL xs = ca * flip, ax = xs < R(0.0) ? -xs : xs;
-    const REAL from_x = k_polar_angle(sa * flip, ax);
-    const REAL vaz = (xs < R(0.0) ? K_PI - from_x : from_x) * R(7.639437268410976);
+    const REAL vaz = u[5];  /* the rotation mod pi in table columns */
     __global const REAL* restrict tab = p + KES_NODE0 + 20 * (int)p[0];
     const VREAL bi = kes_grid_backfacing(c->rowi, c->ai, c->vi + vaz, tab);
     const VREAL bo = kes_grid_backfacing(c->rowo, c->ao, c->vo + vaz, tab);
@@ -153,7 +150,7 @@ KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __glob
 #ifdef KES_NO_CORRECTION
     t[0] = r;
 #else
-    t[0] = kes_grid_leaf(&c->d, ca, sa, p) * r;
+    t[0] = kes_grid_leaf(&c->d, u) * r;
 #endif
 }
 

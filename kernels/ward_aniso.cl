@@ -59,8 +59,10 @@ KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict
     return c;
 }
 
-KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa, __global const REAL* restrict p)
+KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
+                        __global const REAL* restrict p)
 {
+    const REAL ca = u[0], sa = u[1];  /* cos, sin of the rotation (Model.grid_rotation_values) */
     const REAL ax = p[0], ay = p[1];
     const REAL Q = ca * ca / (ax * ax) + sa * sa / (ay * ay);   /* uniform per rotation */
     const VREAL half_exp = c->half_t2 * Q;

@@ -14,6 +14,7 @@ What is skipped, and why it is safe:
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import numpy as np
 
@@ -67,6 +68,17 @@ def azimuth_angles(n_azimuth: int) -> np.ndarray:
     if n_azimuth < 1:
         raise KesclError(f"--azimuths must be at least 1, got {n_azimuth}.")
     return (np.arange(n_azimuth) + 0.5) * (np.pi / n_azimuth)
+
+
+def grid_rotations(model: Model, n_azimuth: int) -> np.ndarray:
+    """The rotations the grid kernel evaluates for an n-rotation average: all of
+    azimuth_angles(n), or the first half when psi and pi - psi give every cell the same
+    value (Model.half_vector_anisotropy with mirror symmetry; n even, so the midpoints
+    pair up), whose mean is then the same average."""
+    az = azimuth_angles(n_azimuth)
+    if model.half_vector_anisotropy and model.mirror_symmetric and n_azimuth % 2 == 0:
+        return az[: n_azimuth // 2]
+    return az
 
 
 def _cell_cosines(axes, i, j, k):
@@ -215,17 +227,16 @@ def _iso_grid_plan(shape, fold: bool, dtype) -> _IsoGridPlan:
     return _IsoGridPlan(shape, fold, np.dtype(dtype).type)
 
 
-@functools.lru_cache(maxsize=16)
-def _rotation_buffers(n_azimuth: int, dtype):
-    """cos, sin of the rotations averaged, on the device (one pair per rotation count)."""
+def rotation_buffer(model: Model, az: np.ndarray, dtype):
+    """The model's per-rotation values at rotations az on the device (grid_terms' u), and
+    their stride: computed once per table in float64, so no kernel redoes them per cell."""
     import pyopencl as cl
 
     from kescl.cl.context import get_context
 
-    az = azimuth_angles(n_azimuth)
-    mf = cl.mem_flags
-    return tuple(cl.Buffer(get_context(), mf.READ_ONLY | mf.COPY_HOST_PTR,
-                           hostbuf=np.ascontiguousarray(f(az), dtype=dtype)) for f in (np.cos, np.sin))
+    values = np.ascontiguousarray(model.grid_rotation_values(np.asarray(az, dtype=np.float64)), dtype=dtype)
+    buf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=values)
+    return buf, np.uint32(values.shape[1])
 
 
 @functools.lru_cache(maxsize=32)
@@ -247,12 +258,14 @@ class IsoGridJob:
 
         self.q, self.dtype, self.shape, self.n_azimuth = get_queue(), dtype, tuple(shape), n_azimuth
         self.plan = _iso_grid_plan(self.shape, model.iso_mirror_symmetric, np.dtype(dtype).str)
-        self.rotations = _rotation_buffers(n_azimuth, np.dtype(dtype).str)
+        az = grid_rotations(model, n_azimuth)
+        self.n_computed = len(az)
+        self.rotations = rotation_buffer(model, az, dtype)
         self.pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                               hostbuf=np.ascontiguousarray(model.pack(), dtype=dtype))
         self.kernel = _kernel(prog, "tabulate_iso_grid")
         # Partial sums over blocks of ~sqrt(n) rotations: float32 rounding then grows as 2 sqrt(n).
-        self.block = max(1, int(np.ceil(np.sqrt(n_azimuth))))
+        self.block = max(1, int(np.ceil(np.sqrt(self.n_computed))))
 
     def run_kernel(self, bar=None) -> None:
         """Every cell, all rotations, into the device table: one launch, or a few to
@@ -265,7 +278,7 @@ class IsoGridJob:
         for start in range(0, plan.n_pad, step):
             count = min(step, plan.n_pad - start)
             self.kernel(self.q, (count // GRID_VW,), (GRID_LOCAL,), plan.geom, np.uint32(plan.n_pad), plan.dest,
-                        plan.dest2, *self.rotations, np.uint32(self.n_azimuth), np.uint32(self.block),
+                        plan.dest2, *self.rotations, np.uint32(self.n_computed), np.uint32(self.block),
                         self.pbuf, plan.out, plan.bad, global_offset=(start // GRID_VW,))
             if bar is not None:
                 self.q.finish()
@@ -376,13 +389,15 @@ def tabulate_iso(model: Model, n_azimuth: int | None = None, precision: str = "f
     shape = tuple(int(n) for n in shape)
     prog = program_for(model, precision == "float64", specialise=True)
     n_cells = len(_computed(shape, model.iso_mirror_symmetric)[0])
-    with progress(total=n_cells * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
-                  unit_scale=True, enabled=show_progress) as bar:
+    # no bar object at all when off (even a disabled tqdm costs milliseconds per table)
+    bar_context = (progress(total=n_cells * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
+                            unit_scale=True) if show_progress else contextlib.nullcontext())
+    with bar_context as bar:
         if grid_kernels(prog):
-            rgb = _tabulate_iso_grid(model, prog, n_azimuth, dtype, shape, bar if show_progress else None)
+            rgb = _tabulate_iso_grid(model, prog, n_azimuth, dtype, shape, bar)  # checked on the device
         else:
-            rgb = _tabulate_iso_scalar(model, prog, n_azimuth, dtype, shape, bar if show_progress else None)
-    check_table_values(rgb, model)
+            rgb = _tabulate_iso_scalar(model, prog, n_azimuth, dtype, shape, bar)
+            check_table_values(rgb, model)
     meta = {"model": model.name, "n_azimuth": n_azimuth, "azimuth_rule": rule, "precision": precision,
             "phi_d_folded": model.iso_mirror_symmetric, **energy_provenance(model)}
     return IsoTable(rgb=rgb, valid=_grid(shape, model.iso_mirror_symmetric)[0].copy(), meta=meta)

@@ -39,7 +39,8 @@ from kescl.models.base import Model
 from kescl.tables import (LOWER_EDGE, MAX_AXIS, MOONRAY_SHAPE, AnisoTable,  # noqa: F401
                           aniso_bin_centers, aniso_sample_angles, check_shape, mirror_index,
                           phi_d_span)
-from kescl.tabulate import GRID_LOCAL, GRID_PAD, GRID_PLANES, GRID_VW, grid_kernels, grid_planes, padded
+from kescl.tabulate import (GRID_LOCAL, GRID_PAD, GRID_PLANES, GRID_VW, grid_kernels, grid_planes, padded,
+                            rotation_buffer)
 
 # The pair list is padded to a multiple of this so PoCL can pick a wide work-group.
 PAIR_PAD = 64
@@ -129,7 +130,7 @@ class SlabEvaluator:
                                                          hostbuf=np.ascontiguousarray(a, dtype=t))
         ph = phi_h[self.plan.computed]
         if self.grid:
-            self.axes = [self._to_dev(f(ph)) for f in (np.cos, np.sin)]
+            self.axes = rotation_buffer(model, ph, self.dtype)
             # one geometry and destination buffer for every slab (the largest pair list)
             n_max = len(theta_d) * len(self.phi_d_computed) + GRID_PAD
             self.geom_dev = cl.Buffer(self.ctx, mf.READ_ONLY, GRID_PLANES * n_max * np.dtype(self.dtype).itemsize)

@@ -76,6 +76,8 @@ class AshikhminShirley(Model):
     def mirror_symmetric(self) -> bool:
         return True  # f depends on h_y only through h_y^2
 
+    half_vector_anisotropy = True  # the exponent's azimuth is phi_h's; the rest is rotation-invariant
+
     def lobe_azimuth_width(self) -> float:
         """h_z^(nu cos^2 + nv sin^2) is Ward's lobe with alpha^2 ~ 2 / (n + 1): the same rule."""
         nu, nv = self.params["nu"], self.params["nv"]

@@ -149,12 +149,23 @@ class Model:
     # skip work, and a model that lacks one must override it.
     reciprocal: ClassVar[bool] = True            # f(wi, wo) = f(wo, wi)
     two_fold_symmetric: ClassVar[bool] = True    # unchanged by a half turn about the normal
+    # True when f depends on the fabric's orientation only through the half vector's
+    # azimuth phi_h (the rest on rotation-invariant angles): with mirror symmetry the
+    # rotations psi and pi - psi then give every isotropic-table cell the same value, and
+    # the table evaluates half of them (tabulate.grid_rotations).
+    half_vector_anisotropy: ClassVar[bool] = False
 
     def lobe_azimuth_width(self) -> float | None:
         """The specular lobe's narrowest relative width in the fabric rotation phi_h
         (1 for an isotropic lobe), from which the isotropic table picks its rotation
         count (kescl.tabulate.rotations_for); None: no rule, the default count."""
         return None
+
+    def grid_rotation_values(self, az: np.ndarray) -> np.ndarray:
+        """(len(az), k) float64: what the grid kernels' grid_terms reads per fabric rotation
+        az (kernels/grid.h), computed once per table. By default cos and sin; a model whose
+        rotation-dependent factors depend on the rotation alone puts them here."""
+        return np.stack([np.cos(az), np.sin(az)], axis=1)
 
     @property
     def iso_mirror_symmetric(self) -> bool:

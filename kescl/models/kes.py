@@ -433,6 +433,8 @@ class _KesBase(Model):
         # skips the leaf power (a log and an exp per evaluation).
         return ("KES_NO_CORRECTION",) if self.params["correction_a"] == 0.0 else ()
 
+    half_vector_anisotropy = True  # rho(theta_h, phi_h); Smith masking (kes-microfacet) aside
+
     @property
     def iso_mirror_symmetric(self) -> bool:
         # rho depends on the half vector alone and the remaining factors on
@@ -442,6 +444,13 @@ class _KesBase(Model):
 
     def poles(self) -> np.ndarray:
         return self.curves.poles()
+
+    def grid_rotation_values(self, az: np.ndarray) -> np.ndarray:
+        """Per rotation psi = az (kernels/kes_dist.h): the four orientation weights of eq. (1),
+        the leaf's |sin 4 psi|^c and psi mod pi in Smith-table columns."""
+        w = orientation_weights(np.cos(az), np.sin(az))
+        leaf = np.abs(np.sin(4.0 * az)) ** self.params["correction_c"]
+        return np.stack([*w, leaf, np.mod(az, math.pi) * (MASK_NP / math.pi)], axis=1)
 
     def lobe_azimuth_width(self) -> float:
         """The narrowest width of rho(theta_h, psi) in psi, over the theta_h where rho's peak
@@ -529,6 +538,10 @@ class KesMicrofacet(_KesBase):
     @property
     def smith(self) -> bool:
         return self.params["masking"] == "smith"
+
+    @property
+    def half_vector_anisotropy(self) -> bool:
+        return not self.smith  # Smith's B reads each direction's own azimuth
 
     @cached_property
     def backfacing(self) -> np.ndarray:

@@ -49,6 +49,8 @@ class WardAniso(Model):
     def mirror_symmetric(self) -> bool:
         return True  # f depends on h_y only through h_y^2
 
+    half_vector_anisotropy = True  # the exponent's azimuth is phi_h's; the rest is rotation-invariant
+
     def lobe_azimuth_width(self) -> float:
         """exp(-tan^2 theta_h (cos^2/ax^2 + sin^2/ay^2)) narrows in phi_h as theta_h grows:
         alpha_lo / alpha_hi where it has fallen by e^-1, half that (measured) by the

@@ -57,3 +57,19 @@ def test_peer_contenders_compute_the_same_table():
     assert 1e-3 < by["mitsuba3-roughconductor"]["max_rel_diff_vs_kescl"] < 1.0
     summary = lines[-1]
     assert summary["summary"] == "ggx-aniso" and summary["kescl_vs_drjit_kernel"] > 0
+
+
+def test_peer_kes_versions_compute_the_same_table():
+    pytest.importorskip("drjit")
+    pytest.importorskip("mitsuba")
+    from kescl.bench.peers import bench_peers
+
+    for model in (example_model("kes"), example_model("kes").with_params(correction_a=4.0)):
+        lines = list(bench_peers(model, "kes", 16, repeats=1, shape=SMALL))
+        json.dumps(lines)
+        by = {x.get("contender"): x for x in lines}
+        assert by["kescl"]["max_rel_diff_vs_reference"] < 1e-5
+        assert by["drjit"]["max_rel_diff_vs_reference"] < 1e-5
+        assert by["drjit"]["max_rel_diff_vs_kescl"] < 1e-5  # the same formula
+        assert by["mitsuba3-roughconductor"]["max_rel_diff_vs_kescl"] is None  # GGX: no KES in Mitsuba
+        assert lines[-1]["mitsuba_formula"].startswith("GGX")

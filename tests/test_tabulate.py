@@ -166,3 +166,23 @@ def test_batch_shares_the_device_set_up_and_matches_single_tables():
         alone = tabulate_iso(model, 8, shape=SMALL, show_progress=False)
         np.testing.assert_array_equal(table.rgb, alone.rgb)
     assert not np.array_equal(tables[0].rgb, tables[2].rgb)
+
+
+def test_half_the_rotations_where_psi_and_pi_minus_psi_agree():
+    """psi and pi - psi give the same cell values only for a mirror-symmetric fabric whose
+    orientation enters through phi_h alone; the table is then the full average's."""
+    from kescl.tabulate import grid_rotations
+
+    params = dict(example_model("kes").to_dict()["params"])
+    params["rho_135"] = [0.5 * v for v in params["rho_135"]]
+    twill = model_from_dict({"model": "kes", "params": params})
+    assert len(grid_rotations(example_model("kes"), 64)) == 32
+    assert len(grid_rotations(example_model("ward-aniso"), 64)) == 32
+    assert len(grid_rotations(example_model("kes"), 63)) == 63  # odd: the midpoints do not pair
+    assert len(grid_rotations(twill, 64)) == 64
+    assert len(grid_rotations(example_model("ggx-aniso"), 64)) == 64  # Smith reads wi, wo azimuths
+    assert len(grid_rotations(variant_model("kes-microfacet", {"masking": "smith"}), 64)) == 64
+    for model in (example_model("kes"), example_model("ward-aniso"), variant_model("kes", {"correction_a": 4.0})):
+        half = tabulate_iso(model, 16, shape=SMALL, show_progress=False).rgb
+        full = tabulate_iso(scalar_tables(model), 16, shape=SMALL, show_progress=False).rgb  # every rotation
+        assert rel_err(half, full) < 1e-5

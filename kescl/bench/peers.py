@@ -141,12 +141,90 @@ class DrJitGGX:
         return self.geom.table(self.dr, rgb)
 
 
+class DrJitKES:
+    """The paper-form KES model (eq. 6) in plain Dr.Jit, as kes.cl's grid path computes it:
+    per cell the node interpolation (gathers from the model's packed Bernstein tables),
+    the four reciprocals and their exp, the mirror blend, the pole floor, cos 2 theta_h and
+    the floored cosine product; per rotation only the orientation weights (Python floats:
+    constants of the one fused kernel), a max and a reciprocal (and the leaf term when the
+    model has one). The node count and scalars are opaque, so one kernel serves every
+    curve set of the same form."""
+
+    name = "drjit"
+
+    def __init__(self, dr, mi, model: Model, n_azimuth: int, geom: _Geometry):
+        from drjit.llvm import Float
+
+        from kescl.models.kes import N_TABLES, NODE0
+
+        self.dr, self.model, self.geom = dr, model, geom
+        self.rot = [(float(np.cos(a)), float(np.sin(a))) for a in azimuth_angles(n_azimuth)]
+        self.p = model.pack()
+        self.n = int(self.p[0])
+        self.tables = Float(self.p[NODE0:NODE0 + N_TABLES * self.n].astype(np.float32))
+        dr.eval(self.tables)
+
+    def _specular_mean(self):
+        from drjit.llvm import Float, UInt32
+
+        dr, g, p = self.dr, self.geom, self.p
+        op = lambda v: dr.opaque(Float, float(v))  # noqa: E731
+        n = dr.opaque(UInt32, self.n)
+        nint = op(self.n)
+        u = dr.clip(g.th * op(p[1]), 0.0, nint)
+        i = UInt32(dr.minimum(u, nint - 1.0))
+        t = u - Float(i)
+        s = 1.0 - t
+        b = (s * s * s, 3.0 * s * s * t, 3.0 * s * t * t, t * t * t)
+
+        def cubic(k):
+            return sum(dr.gather(Float, self.tables, i + UInt32(4 * k + m) * n) * b[m] for m in range(4))
+
+        e = [dr.exp(cubic(k)) for k in range(4)]
+        x = dr.minimum(g.st * g.st * op(p[2]), 1.0)
+        keep = x * (2.0 - x)
+        ke = [keep * ek for ek in e]
+        mix = 0.25 * (1.0 - keep) * ((e[0] + e[1]) + (e[2] + e[3]))
+        floor = dr.minimum(dr.minimum(e[0], e[1]), dr.minimum(e[2], e[3])) * op(p[3])
+        a = float(p[10])
+        leaf = op(a) * keep * cubic(4) if a != 0.0 else None
+        acc = Float(0.0)
+        for ca, sa in self.rot:  # traced: one fused kernel over every rotation
+            pp, mm = ca + sa, ca - sa
+            w = (ca * ca * mm * pp, ca * sa * pp * pp, -(sa * sa * mm * pp), -(ca * sa * mm * mm))
+            inv = dr.maximum(mix + w[0] * ke[0] + w[1] * ke[1] + w[2] * ke[2] + w[3] * ke[3], floor)
+            r = dr.rcp(inv)
+            if leaf is not None:
+                r = r * (1.0 + leaf * abs(4.0 * ca * sa * mm * pp) ** float(p[11]))
+            acc += r
+        cos2h = dr.maximum((g.ct - g.st) * (g.ct + g.st), 0.0)
+        return acc * (0.5 / len(self.rot)) * cos2h / dr.maximum(g.ci * g.co, op(p[13]))
+
+    def kernel(self):
+        v = self._specular_mean()
+        self.dr.eval(v)
+        self.dr.sync_thread()
+        return v
+
+    def table(self) -> np.ndarray:
+        p = self.model.params
+        s = self.kernel()
+        rgb = [float(p["diffuse"][c]) / np.pi + s * float(p["specular"][c]) for c in range(3)]
+        return self.geom.table(self.dr, rgb)
+
+
 class MitsubaGGX:
     """Mitsuba 3's roughconductor (GGX) eval at the same rotated directions."""
 
     name = "mitsuba3-roughconductor"
 
     def __init__(self, dr, mi, model: Model, n_azimuth: int, geom: _Geometry):
+        from kescl.presets import example_model
+
+        # Mitsuba 3 has no KES BSDF: for kes its GGX is timed on the same directions as the
+        # eval a renderer would run instead, its values not compared (same_formula False)
+        self.same_formula = model.name == "ggx-aniso"
+        model = model if self.same_formula else example_model("ggx-aniso")
         p = model.params
         self.dr, self.mi, self.model, self.geom = dr, mi, model, geom
         self.bsdf = mi.load_dict({"type": "roughconductor", "distribution": "ggx",
@@ -175,6 +253,9 @@ class MitsubaGGX:
         return self.geom.table(self.dr, rgb)
 
 
+DRJIT_PEERS = {"ggx-aniso": DrJitGGX, "kes": DrJitKES}
+
+
 class Kescl:
     name = "kescl"
 
@@ -200,8 +281,8 @@ def _timed(fn, repeats_done: list) -> None:
 def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: int = 5,
                 shape=geo.MERL_SHAPE, seed: int = 0):
     """Yield one JSON-ready dict per contender, then a summary line with the ratios."""
-    if model.name != "ggx-aniso":
-        raise KesclError(f"the peer benchmark has Dr.Jit and Mitsuba versions of ggx-aniso only, "
+    if model.name not in DRJIT_PEERS:
+        raise KesclError(f"the peer benchmark has Dr.Jit versions of {' and '.join(DRJIT_PEERS)} only, "
                          f"not '{model.name}'.")
     dr, mi = _import_drjit()
     mi.set_variant("llvm_ad_rgb")
@@ -210,7 +291,7 @@ def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: 
     i, j, k, _ = computed_cells(model, shape)
     evals = len(i) * n_azimuth
     geom = _Geometry(dr, model, shape)
-    contenders = [Kescl(model, n_azimuth, shape), DrJitGGX(dr, mi, model, n_azimuth, geom),
+    contenders = [Kescl(model, n_azimuth, shape), DRJIT_PEERS[model.name](dr, mi, model, n_azimuth, geom),
                   MitsubaGGX(dr, mi, model, n_azimuth, geom)]
     tables = {c.name: c.table() for c in contenders}  # warm-up: compile, cache, first touch
     for c in contenders:
@@ -237,11 +318,14 @@ def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: 
     for c in contenders:
         t_e, t_k = min(e2e[c.name]), min(kern[c.name])
         rates[c.name] = (evals / t_e, evals / t_k)
-        yield {"contender": c.name, "model": name, "cells": int(len(i)), "azimuths": n_azimuth,
-               "evals": int(evals), "end_to_end_s": round(t_e, 4), "end_to_end_evals_per_s": round(evals / t_e),
+        same = getattr(c, "same_formula", True)
+        yield {"contender": c.name, "model": name if same else c.model.name, "cells": int(len(i)),
+               "azimuths": n_azimuth, "evals": int(evals), "end_to_end_s": round(t_e, 4),
+               "end_to_end_evals_per_s": round(evals / t_e),
                "kernel_s": round(t_k, 4), "kernel_evals_per_s": round(evals / t_k),
-               "max_rel_diff_vs_reference": max_rel_diff(tables[c.name][i[sel], j[sel], k[sel]], ref),
-               "max_rel_diff_vs_kescl": max_rel_diff(tables[c.name], base)}
+               "max_rel_diff_vs_reference": (max_rel_diff(tables[c.name][i[sel], j[sel], k[sel]], ref)
+                                             if same else None),
+               "max_rel_diff_vs_kescl": max_rel_diff(tables[c.name], base) if same else None}
     yield {"contender": "numpy-float64-reference", "model": name, "evals_per_s": round(numpy_rate),
            "note": f"model.reference on {len(sel)} random cells, rate per evaluation"}
     k_e, k_k = rates["kescl"]
@@ -250,7 +334,8 @@ def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: 
            "kescl_vs_drjit_kernel": round(k_k / rates["drjit"][1], 2),
            "kescl_vs_mitsuba_end_to_end": round(k_e / rates["mitsuba3-roughconductor"][0], 2),
            "kescl_vs_mitsuba_kernel": round(k_k / rates["mitsuba3-roughconductor"][1], 2),
-           "kescl_vs_numpy": round(k_e / numpy_rate, 1)}
+           "kescl_vs_numpy": round(k_e / numpy_rate, 1),
+           "mitsuba_formula": "the same" if contenders[2].same_formula else "GGX (no KES BSDF in Mitsuba 3)"}
 
 
 def grid_kernel_rates(names, n_azimuth: int = 64, repeats: int = 5, shape=geo.MERL_SHAPE):
@@ -306,8 +391,9 @@ def bench_peers_command(emit, repeats: int = 5) -> None:
 
     load = lambda: [round(x, 2) for x in os.getloadavg()]  # noqa: E731
     emit({"loadavg": load()})
-    for line in bench_peers(example_model("ggx-aniso"), "ggx-aniso", repeats=repeats):
-        emit(line)
+    for name in DRJIT_PEERS:
+        for line in bench_peers(example_model(name), name, repeats=repeats):
+            emit(line)
     for name in GRID_COUNTS:
         emit(grid_against_fallback(example_model(name), repeats=repeats))
     rates, ceiling = grid_kernel_rates(list(GRID_COUNTS), repeats=repeats)

@@ -129,26 +129,59 @@ KINLINE grid_in_t grid_load(__global const REAL* restrict geom, size_t n_pad, si
     return in;
 }
 
-/* Store lane values of f at out[3 d] for the lanes' destinations d (scattered);
- * returns how many lanes hold a NaN, an infinity or a negative value. */
+/* All lanes' destinations d run d0, d0 + step, d0 + 2 step, ...: -1 if so, else 0. */
+KINLINE int grid_run(uint16 d, int step)
+{
+    const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const int16 m = as_int16(d) == (int16)(int)d.s0 + step * lane;
+    const int8 m8 = m.lo & m.hi;
+    const int4 m4 = m8.lo & m8.hi;
+    const int2 m2 = m4.lo & m4.hi;
+    return m2.s0 & m2.s1;
+}
+
+typedef VREAL __attribute__((aligned(sizeof(REAL)))) vreal_unaligned;  /* cells are 3 REALs apart */
+
+/* Store lane values of f at out[3 d] for the lanes' destinations d; nonzero when a lane
+ * holds a NaN, an infinity or a negative value. Cells come in table order and their
+ * mirrors in reverse, so the destinations of a work-item mostly run consecutively one
+ * way or the other: then RGB is interleaved in registers and written as three vectors
+ * (scattered lane stores cost most of a table's time); else lane by lane. */
 KINLINE uint grid_store(__global REAL* restrict out, __global const uint* restrict dest, size_t g,
                         size_t base, vrgb_t f)
 {
-    REAL r[GRID_VW], gr[GRID_VW], b[GRID_VW];
+    __attribute__((aligned(sizeof(VREAL)))) REAL r[GRID_VW], gr[GRID_VW], b[GRID_VW];
     *(VREAL*)r = f.r;
     *(VREAL*)gr = f.g;
     *(VREAL*)b = f.b;
-    uint bad = 0;
-    for (int l = 0; l < GRID_VW; l++) {
-        const size_t o = 3 * (base + dest[g + l]);
-        out[o] = r[l];
-        out[o + 1] = gr[l];
-        out[o + 2] = b[l];
-        /* false for NaN: the comparisons catch NaN, infinity and negatives at once */
-        bad += !(r[l] >= R(0.0) && r[l] < K_HUGE && gr[l] >= R(0.0) && gr[l] < K_HUGE
-                 && b[l] >= R(0.0) && b[l] < K_HUGE);
+    const uint16 d = *(__global const uint16*)(dest + g);
+    const int up = grid_run(d, 1), down = up ? 0 : grid_run(d, -1);
+    if (up || down) {
+        __attribute__((aligned(sizeof(VREAL)))) REAL rgb[3 * GRID_VW];
+        for (int l = 0; l < GRID_VW; l++) {
+            const int q = 3 * (up ? l : GRID_VW - 1 - l);
+            rgb[q] = r[l]; rgb[q + 1] = gr[l]; rgb[q + 2] = b[l];
+        }
+        __global vreal_unaligned* o = (__global vreal_unaligned*)(out + 3 * (base + (up ? d.s0 : d.sf)));
+        o[0] = *(VREAL*)rgb;
+        o[1] = *(VREAL*)(rgb + GRID_VW);
+        o[2] = *(VREAL*)(rgb + 2 * GRID_VW);
+    } else {
+        for (int l = 0; l < GRID_VW; l++) {
+            const size_t o = 3 * (base + dest[g + l]);
+            out[o] = r[l];
+            out[o + 1] = gr[l];
+            out[o + 2] = b[l];
+        }
     }
-    return bad;
+    /* false for NaN: the comparisons catch NaN, infinity and negatives at once */
+    const VINT ok = (f.r >= R(0.0)) & (f.r < K_HUGE) & (f.g >= R(0.0)) & (f.g < K_HUGE)
+                    & (f.b >= R(0.0)) & (f.b < K_HUGE);
+    const int16 m = convert_int16(ok);
+    const int8 m8 = m.lo & m.hi;
+    const int4 m4 = m8.lo & m8.hi;
+    const int2 m2 = m4.lo & m4.hi;
+    return !(m2.s0 & m2.s1);
 }
 
 /* The isotropic MERL average in one launch: each work-item takes GRID_VW

@@ -53,7 +53,7 @@ def measure_ceiling(work_items: int = 4096, iterations: int = 4096, repeats: int
     return rates
 
 
-# Per evaluation in the rotation loop of each grid kernel (grid_terms in
+# Per evaluated rotation in the rotation loop of each grid kernel (grid_terms in
 # kernels/<model>.cl plus the driver's sum), counted from the source as vector
 # instructions per lane: an FMA counts once (as in the ceiling), so do
 # compares, selects, conversions and the AVX-512 estimates (rsqrt14, rcp14).
@@ -64,6 +64,10 @@ GRID_COUNTS = {
     "ggx-aniso": {"ops": 25, "divider": 0, "exact_divider": 3},
     "ward-aniso": {"ops": 25, "divider": 0, "exact_divider": 0},
     "ashikhmin-shirley": {"ops": 24, "divider": 0, "exact_divider": 0},
+    # KES (the examples: no leaf term, V-cavity): four FMAs of eq. (1), the pole max,
+    # kv_rcp_pos (estimate and two FMAs), the sum; the leaf term would add two
+    "kes": {"ops": 9, "divider": 0, "exact_divider": 1},
+    "kes-microfacet": {"ops": 9, "divider": 0, "exact_divider": 1},
 }
 
 

@@ -1,13 +1,15 @@
 """`kescl bench peers`: kescl's MERL table job against what a user would pick instead.
 
-The job: the isotropic MERL table of ``examples/ggx-aniso.json`` (every
+The job: the isotropic MERL table of ``examples/ggx-aniso.json`` and of
+``examples/kes-satin.json`` (the paper form) (every
 above-horizon cell that symmetry leaves distinct, averaged over the fabric
 rotations), as a float32 (90, 90, 180, 3) array with the phi_d mirror filled
 and cells below the horizon 0. Contenders, timed in one process, warm (one
 untimed run each first), interleaved (round robin, best of ``repeats``):
 
 * kescl: ``tabulate_iso`` (end to end) and its grid kernel alone;
-* plain Dr.Jit (LLVM backend), written as its documentation teaches: inputs
+* plain Dr.Jit (LLVM backend), the same formula (DrJitGGX, DrJitKES) written
+  as its documentation teaches: inputs
   evaluated once, invariants (Fresnel of cos theta_d, squares) hoisted out of
   the rotation loop, the loop traced into one fused kernel, parameters opaque
   so one compiled kernel serves every model; end to end adds the scatter into
@@ -18,12 +20,16 @@ untimed run each first), interleaved (round robin, best of ``repeats``):
   height-correlated 1 / (1 + L(wi) + L(wo)); its own half vector
   normalize(wi + wo) in float32; no diffuse term (added as rho_d / pi); eval
   returns f cos(theta_o) (divided out). Fresnel: conductor Fresnel with k = 0,
-  which is the dielectric one;
+  which is the dielectric one. Mitsuba has no KES BSDF: for kes the same GGX
+  eval is timed as what a renderer would run instead, its values not compared;
 * NumPy: the model's float64 reference on REFERENCE_CELLS random cells,
   scaled per evaluation (it is far too slow for the whole job).
 
 Every contender's table is compared with kescl's over the cells above 1e-6 of
-the peak. Requires the optional extra ``peers`` (mitsuba, drjit); Dr.Jit's
+the peak. Rates count every rotation of the average; where psi and pi - psi
+give the same values (tabulate.grid_rotations: kes, not ggx-aniso, whose Smith
+term reads the directions' azimuths) kescl evaluates half of them, which its
+line reports as ``rotations_evaluated``. Requires the optional extra ``peers`` (mitsuba, drjit); Dr.Jit's
 LLVM backend needs a libLLVM it can load (DRJIT_LIBLLVM_PATH; LLVM 19 works,
 LLVM 15 aborts), which is looked up when the variable is unset.
 """
@@ -264,6 +270,7 @@ class Kescl:
 
         self.model, self.n_azimuth, self.shape = model, n_azimuth, shape
         self.job = IsoGridJob(model, program_for(model, False, specialise=True), n_azimuth, np.float32, shape)
+        self.rotations_evaluated = self.job.n_computed  # half where psi and pi - psi agree
 
     def kernel(self):
         self.job.run_kernel()  # one launch
@@ -320,7 +327,8 @@ def bench_peers(model: Model, name: str, n_azimuth: int | None = None, repeats: 
         rates[c.name] = (evals / t_e, evals / t_k)
         same = getattr(c, "same_formula", True)
         yield {"contender": c.name, "model": name if same else c.model.name, "cells": int(len(i)),
-               "azimuths": n_azimuth, "evals": int(evals), "end_to_end_s": round(t_e, 4),
+               "azimuths": n_azimuth, "rotations_evaluated": getattr(c, "rotations_evaluated", n_azimuth),
+               "evals": int(evals), "end_to_end_s": round(t_e, 4),
                "end_to_end_evals_per_s": round(evals / t_e),
                "kernel_s": round(t_k, 4), "kernel_evals_per_s": round(evals / t_k),
                "max_rel_diff_vs_reference": (max_rel_diff(tables[c.name][i[sel], j[sel], k[sel]], ref)
@@ -360,7 +368,8 @@ def grid_kernel_rates(names, n_azimuth: int = 64, repeats: int = 5, shape=geo.ME
             t0 = time.perf_counter()
             job.run_kernel()
             best[name] = min(best[name], time.perf_counter() - t0)
-    rates = {name: job.plan.n_cells * n_azimuth / best[name] for name, job in jobs.items()}
+    # per rotation the kernel evaluates (half of n_azimuth where symmetry allows, grid_rotations)
+    rates = {name: (job.plan.n_cells * job.n_computed / best[name], job.n_computed) for name, job in jobs.items()}
     return rates, ceiling
 
 
@@ -399,6 +408,6 @@ def bench_peers_command(emit, repeats: int = 5) -> None:
     rates, ceiling = grid_kernel_rates(list(GRID_COUNTS), repeats=repeats)
     emit({"ceiling": "FMA, sqrt and division lane operations per second (kernels/ceiling.cl)",
           **{k: round(v) for k, v in ceiling.items()}, "loadavg": load()})
-    for name, rate in rates.items():
-        emit({"kernel": name, "azimuths": 64, "kernel_evals_per_s": round(rate),
-              **fraction_of_ceiling(name, rate, ceiling)})
+    for name, (rate, evaluated) in rates.items():
+        emit({"kernel": name, "azimuths": 64, "rotations_evaluated": evaluated,
+              "kernel_evals_per_s_evaluated": round(rate), **fraction_of_ceiling(name, rate, ceiling)})

@@ -196,8 +196,9 @@ GRID_PAD = GRID_VW * GRID_LOCAL  # cell lists are padded to a multiple of this
 
 class _IsoGridPlan:
     """Device buffers of one grid shape, made once per process and reused by every model:
-    the cells' geometry planes, their destinations in the table (and mirrors), and
-    the output table itself, zeroed once (below-horizon cells are never written)."""
+    the cells' geometry planes, their destinations in the table (and mirrors), and a
+    device table, zeroed once, for timing the kernel alone (IsoGridJob.table writes each
+    caller's table in place instead)."""
 
     def __init__(self, shape: tuple[int, int, int], fold: bool, dtype):
         import pyopencl as cl
@@ -267,41 +268,56 @@ class IsoGridJob:
         # Partial sums over blocks of ~sqrt(n) rotations: float32 rounding then grows as 2 sqrt(n).
         self.block = max(1, int(np.ceil(np.sqrt(self.n_computed))))
 
-    def run_kernel(self, bar=None) -> None:
-        """Every cell, all rotations, into the device table: one launch, or a few to
+    def run_kernel(self, bar=None, out=None) -> None:
+        """Every cell, all rotations, into the table buffer ``out`` (by default the plan's
+        device table, which only timing the kernel alone uses): one launch, or a few to
         move a progress bar."""
         import pyopencl as cl
 
         plan = self.plan
+        out = plan.out if out is None else out
         cl.enqueue_fill_buffer(self.q, plan.bad, np.uint32(0), 0, 4)
         step = plan.n_pad if bar is None else CELLS_PER_LAUNCH // 4 // GRID_PAD * GRID_PAD
         for start in range(0, plan.n_pad, step):
             count = min(step, plan.n_pad - start)
             self.kernel(self.q, (count // GRID_VW,), (GRID_LOCAL,), plan.geom, np.uint32(plan.n_pad), plan.dest,
                         plan.dest2, *self.rotations, np.uint32(self.n_computed), np.uint32(self.block),
-                        self.pbuf, plan.out, plan.bad, global_offset=(start // GRID_VW,))
+                        self.pbuf, out, plan.bad, global_offset=(start // GRID_VW,))
             if bar is not None:
                 self.q.finish()
                 bar.update(min(count, max(plan.n_cells - start, 0)) * self.n_azimuth)
         self.q.finish()
 
-    def read(self) -> tuple[np.ndarray, bool]:
-        """The table (n_th, n_td, n_pd, 3), one pass from the device to a new host array,
-        and whether the kernel saw a non-finite or negative value."""
+    def table(self, bar=None) -> tuple[np.ndarray, bool]:
+        """The table (n_th, n_td, n_pd, 3) in a new host array, and whether the kernel saw a
+        non-finite or negative value. The kernel writes the array itself (a USE_HOST_PTR
+        buffer: PoCL's CPU device computes in host memory), so nothing is copied; it starts
+        as fresh zero pages (below-horizon cells are never written), whose first touch
+        happens in the kernel's threads rather than in a single-threaded read-back."""
         import pyopencl as cl
 
-        rgb = np.empty(self.shape + (3,), dtype=self.dtype)
+        from kescl.cl.context import get_context
+
+        ctx, itemsize = get_context(), np.dtype(self.dtype).itemsize
+        align = max(ctx.devices[0].mem_base_addr_align // 8, itemsize)  # bits -> bytes
+        raw = np.zeros(self.plan.size + align // itemsize, dtype=self.dtype)
+        start = (-raw.ctypes.data % align) // itemsize
+        rgb = raw[start:start + self.plan.size]
+        buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=rgb)
+        self.run_kernel(bar, buf)
         bad = np.zeros(1, np.uint32)
-        cl.enqueue_copy(self.q, bad, self.plan.bad, is_blocking=False)  # in order: done with the next
-        cl.enqueue_copy(self.q, rgb, self.plan.out)  # blocking
-        return rgb, bool(bad[0])
+        cl.enqueue_copy(self.q, bad, self.plan.bad)
+        # a map makes the host memory current wherever the device keeps its own copy
+        mapped, _ = cl.enqueue_map_buffer(self.q, buf, cl.map_flags.READ, 0, rgb.shape, rgb.dtype)
+        mapped.base.release(self.q)
+        self.q.finish()
+        buf.release()
+        return rgb.reshape(self.shape + (3,)), bool(bad[0])
 
 
 def _tabulate_iso_grid(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
-    """The grid path: the table assembled and checked on the device, read back in one pass."""
-    job = IsoGridJob(model, prog, n_azimuth, dtype, shape)
-    job.run_kernel(bar)
-    rgb, bad = job.read()
+    """The grid path: the table assembled and checked on the device, written in place."""
+    rgb, bad = IsoGridJob(model, prog, n_azimuth, dtype, shape).table(bar)
     if bad:
         check_table_values(rgb, model)
     return rgb

@@ -33,18 +33,10 @@ KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict
 KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
                         __global const REAL* restrict p)
 {
-    const VREAL r = kv_rcp_pos(kes_grid_inv(&c->d, u));
-#ifdef KES_NO_CORRECTION
-    t[0] = r;
-#else
-    t[0] = kes_grid_leaf(&c->d, u) * r;
-#endif
+    t[0] = kes_grid_leaf(&c->d, u, kv_rcp_pos(kes_grid_inv(&c->d, u)));
 }
 
 KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)
 {
-    const VREAL s = c->scale * mean[0];
-    const REAL d = K_INV_PI;
-    vrgb_t f = { d * p[4] + s * p[7], d * p[5] + s * p[8], d * p[6] + s * p[9] };
-    return f;
+    return kes_grid_rgb(c->scale * mean[0], p);
 }

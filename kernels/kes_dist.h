@@ -136,10 +136,20 @@ KINLINE VREAL kes_grid_inv(const kes_grid_t* g, __global const REAL* restrict u)
     return kv_max(inv, g->floor);                                                         /* pole rule */
 }
 
-#ifndef KES_NO_CORRECTION
-/* 1 + a keep v |sin 4 psi|^c (eq. 3) */
-KINLINE VREAL kes_grid_leaf(const kes_grid_t* g, __global const REAL* restrict u)
+/* x times the leaf factor 1 + a keep v |sin 4 psi|^c (eq. 3), where the program has it */
+KINLINE VREAL kes_grid_leaf(const kes_grid_t* g, __global const REAL* restrict u, VREAL x)
 {
-    return R(1.0) + g->leaf * u[4];
-}
+#ifdef KES_NO_CORRECTION
+    return x;
+#else
+    return (R(1.0) + g->leaf * u[4]) * x;
 #endif
+}
+
+/* Both forms' RGB from the specular factor s: rho_d / pi + rho_s s */
+KINLINE vrgb_t kes_grid_rgb(VREAL s, __global const REAL* restrict p)
+{
+    const REAL d = K_INV_PI;
+    vrgb_t f = { d * p[4] + s * p[7], d * p[5] + s * p[8], d * p[6] + s * p[9] };
+    return f;
+}

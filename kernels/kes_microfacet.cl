@@ -147,22 +147,15 @@ KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* res
     const VREAL den = R(4.0) * (c->ci * c->co + (bi * c->co + bo * c->ci));
     const VREAL r = kv_rcp_pos(inv * kv_max(den, (VREAL)p[13]));
 #endif
-#ifdef KES_NO_CORRECTION
-    t[0] = r;
-#else
-    t[0] = kes_grid_leaf(&c->d, u) * r;
-#endif
+    t[0] = kes_grid_leaf(&c->d, u, r);
 }
 
 KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c, __global const REAL* restrict p)
 {
 #ifdef KES_NO_SMITH
-    const VREAL s = c->spec * mean[0];
+    return kes_grid_rgb(c->spec * mean[0], p);
 #else
-    const VREAL s = c->F * mean[0];
+    return kes_grid_rgb(c->F * mean[0], p);
 #endif
-    const REAL d = K_INV_PI;
-    vrgb_t f = { d * p[4] + s * p[7], d * p[5] + s * p[8], d * p[6] + s * p[9] };
-    return f;
 }
 #endif

@@ -103,10 +103,27 @@ class _Geometry:
         return out.numpy().reshape(self.shape + (3,))
 
 
-class DrJitGGX:
-    """Anisotropic GGX as an expert writes it in plain Dr.Jit (same formula as kescl's)."""
+class _DrJitPeer:
+    """A plain Dr.Jit model: the mean specular factor per cell (_specular_mean, one fused
+    kernel), then rho_d / pi + rho_s times it per channel, scattered into the table."""
 
     name = "drjit"
+
+    def kernel(self):
+        v = self._specular_mean()
+        self.dr.eval(v)
+        self.dr.sync_thread()
+        return v
+
+    def table(self) -> np.ndarray:
+        p = self.model.params
+        s = self.kernel()
+        rgb = [float(p["diffuse"][c]) / np.pi + s * float(p["specular"][c]) for c in range(3)]
+        return self.geom.table(self.dr, rgb)
+
+
+class DrJitGGX(_DrJitPeer):
+    """Anisotropic GGX as an expert writes it in plain Dr.Jit (same formula as kescl's)."""
 
     def __init__(self, dr, mi, model: Model, n_azimuth: int, geom: _Geometry):
         self.dr, self.model, self.geom = dr, model, geom
@@ -134,20 +151,9 @@ class DrJitGGX:
             acc += 1.0 / dr.maximum(q * q * (g.co * si + g.ci * so), 1e-30)
         return F * acc * (0.5 / np.pi / len(self.rot)) / (ax * ay)
 
-    def kernel(self):
-        v = self._specular_mean()
-        self.dr.eval(v)
-        self.dr.sync_thread()
-        return v
-
-    def table(self) -> np.ndarray:
-        p = self.model.params
-        s = self.kernel()
-        rgb = [float(p["diffuse"][c]) / np.pi + s * float(p["specular"][c]) for c in range(3)]
-        return self.geom.table(self.dr, rgb)
 
 
-class DrJitKES:
+class DrJitKES(_DrJitPeer):
     """The paper-form KES model (eq. 6) in plain Dr.Jit, as kes.cl's grid path computes it:
     per cell the node interpolation (gathers from the model's packed Bernstein tables),
     the four reciprocals and their exp, the mirror blend, the pole floor, cos 2 theta_h and
@@ -155,8 +161,6 @@ class DrJitKES:
     constants of the one fused kernel), a max and a reciprocal (and the leaf term when the
     model has one). The node count and scalars are opaque, so one kernel serves every
     curve set of the same form."""
-
-    name = "drjit"
 
     def __init__(self, dr, mi, model: Model, n_azimuth: int, geom: _Geometry):
         from drjit.llvm import Float
@@ -206,17 +210,6 @@ class DrJitKES:
         cos2h = dr.maximum((g.ct - g.st) * (g.ct + g.st), 0.0)
         return acc * (0.5 / len(self.rot)) * cos2h / dr.maximum(g.ci * g.co, op(p[13]))
 
-    def kernel(self):
-        v = self._specular_mean()
-        self.dr.eval(v)
-        self.dr.sync_thread()
-        return v
-
-    def table(self) -> np.ndarray:
-        p = self.model.params
-        s = self.kernel()
-        rgb = [float(p["diffuse"][c]) / np.pi + s * float(p["specular"][c]) for c in range(3)]
-        return self.geom.table(self.dr, rgb)
 
 
 class MitsubaGGX:

@@ -31,6 +31,54 @@ KINLINE REAL k_max(REAL a, REAL b) { return a > b ? a : b; }
 KINLINE REAL k_min(REAL a, REAL b) { return a < b ? a : b; }
 KINLINE REAL k_clamp(REAL x, REAL lo, REAL hi) { return k_min(k_max(x, lo), hi); }
 
+/* The polynomial chains of k_exp and k_log, written once for the scalar helpers
+ * here and their vector twins in grid.h (kv_exp, kv_log): p, x of type REAL or
+ * VREAL (a scalar assigned to a vector fills every lane). */
+#ifdef KESCL_DOUBLE
+#define K_EXP_POLY(p, x) \
+    p = R(1.0) / R(479001600.0); \
+    p = p * (x) + R(1.0) / R(39916800.0); \
+    p = p * (x) + R(1.0) / R(3628800.0); \
+    p = p * (x) + R(1.0) / R(362880.0); \
+    p = p * (x) + R(1.0) / R(40320.0); \
+    p = p * (x) + R(1.0) / R(5040.0); \
+    p = p * (x) + R(1.0) / R(720.0); \
+    p = p * (x) + R(1.0) / R(120.0); \
+    p = p * (x) + R(1.0) / R(24.0); \
+    p = p * (x) + R(1.0) / R(6.0); \
+    p = p * (x) + R(0.5); \
+    p = p * (x) + R(1.0); \
+    p = p * (x) + R(1.0)
+#define K_LOG_POLY(p, x) \
+    p = R(1.0) / R(21.0); \
+    p = p * (x) + R(1.0) / R(19.0); \
+    p = p * (x) + R(1.0) / R(17.0); \
+    p = p * (x) + R(1.0) / R(15.0); \
+    p = p * (x) + R(1.0) / R(13.0); \
+    p = p * (x) + R(1.0) / R(11.0); \
+    p = p * (x) + R(1.0) / R(9.0); \
+    p = p * (x) + R(1.0) / R(7.0); \
+    p = p * (x) + R(1.0) / R(5.0); \
+    p = p * (x) + R(1.0) / R(3.0); \
+    p = p * (x) + R(1.0)
+#else
+#define K_EXP_POLY(p, x) \
+    p = R(1.0) / R(5040.0); \
+    p = p * (x) + R(1.0) / R(720.0); \
+    p = p * (x) + R(1.0) / R(120.0); \
+    p = p * (x) + R(1.0) / R(24.0); \
+    p = p * (x) + R(1.0) / R(6.0); \
+    p = p * (x) + R(0.5); \
+    p = p * (x) + R(1.0); \
+    p = p * (x) + R(1.0)
+#define K_LOG_POLY(p, x) \
+    p = R(1.0) / R(9.0); \
+    p = p * (x) + R(1.0) / R(7.0); \
+    p = p * (x) + R(1.0) / R(5.0); \
+    p = p * (x) + R(1.0) / R(3.0); \
+    p = p * (x) + R(1.0)
+#endif
+
 /* exp(x), x clamped to [-700, 700] (double) / [-87, 88] (float).
  * x = n ln2 + r, |r| <= ln2/2, e^r by Taylor-Horner (degree 12 / 7):
  * relative error <= 7e-16 + 4e-17 |x| (double), <= 1e-7 + 4e-9 |x| (float),
@@ -47,30 +95,11 @@ KINLINE REAL k_exp(REAL x)
     REAL t = xc * K_LOG2E;
     int n = (int)(t + (t >= R(0.0) ? R(0.5) : R(-0.5)));
     REAL r = xc - (REAL)n * K_LN2;
+    REAL p;
+    K_EXP_POLY(p, r);
 #ifdef KESCL_DOUBLE
-    REAL p = R(1.0) / R(479001600.0);
-    p = p * r + R(1.0) / R(39916800.0);
-    p = p * r + R(1.0) / R(3628800.0);
-    p = p * r + R(1.0) / R(362880.0);
-    p = p * r + R(1.0) / R(40320.0);
-    p = p * r + R(1.0) / R(5040.0);
-    p = p * r + R(1.0) / R(720.0);
-    p = p * r + R(1.0) / R(120.0);
-    p = p * r + R(1.0) / R(24.0);
-    p = p * r + R(1.0) / R(6.0);
-    p = p * r + R(0.5);
-    p = p * r + R(1.0);
-    p = p * r + R(1.0);
     REAL scale = as_double(((long)(n + 1023)) << 52);
 #else
-    REAL p = R(1.0) / R(5040.0);
-    p = p * r + R(1.0) / R(720.0);
-    p = p * r + R(1.0) / R(120.0);
-    p = p * r + R(1.0) / R(24.0);
-    p = p * r + R(1.0) / R(6.0);
-    p = p * r + R(0.5);
-    p = p * r + R(1.0);
-    p = p * r + R(1.0);
     REAL scale = as_float((n + 127) << 23);
 #endif
     return p * scale;
@@ -92,17 +121,8 @@ KINLINE REAL k_log(REAL x)
     e = big ? e + 1L : e;
     REAL s = (m - R(1.0)) / (m + R(1.0));
     REAL s2 = s * s;
-    REAL p = R(1.0) / R(21.0);
-    p = p * s2 + R(1.0) / R(19.0);
-    p = p * s2 + R(1.0) / R(17.0);
-    p = p * s2 + R(1.0) / R(15.0);
-    p = p * s2 + R(1.0) / R(13.0);
-    p = p * s2 + R(1.0) / R(11.0);
-    p = p * s2 + R(1.0) / R(9.0);
-    p = p * s2 + R(1.0) / R(7.0);
-    p = p * s2 + R(1.0) / R(5.0);
-    p = p * s2 + R(1.0) / R(3.0);
-    p = p * s2 + R(1.0);
+    REAL p;
+    K_LOG_POLY(p, s2);
     return R(2.0) * s * p + (REAL)e * K_LN2;
 #else
     REAL xs = k_max(x, R(1e-37));
@@ -114,11 +134,8 @@ KINLINE REAL k_log(REAL x)
     e = big ? e + 1 : e;
     REAL s = (m - R(1.0)) / (m + R(1.0));
     REAL s2 = s * s;
-    REAL p = R(1.0) / R(9.0);
-    p = p * s2 + R(1.0) / R(7.0);
-    p = p * s2 + R(1.0) / R(5.0);
-    p = p * s2 + R(1.0) / R(3.0);
-    p = p * s2 + R(1.0);
+    REAL p;
+    K_LOG_POLY(p, s2);
     return R(2.0) * s * p + (REAL)e * K_LN2;
 #endif
 }

@@ -91,9 +91,9 @@ KINLINE VREAL kv_rcp_pos(VREAL x) { return R(1.0) / x; }
 KINLINE VREAL kv_max(VREAL a, VREAL b) { return a > b ? a : b; }
 KINLINE VREAL kv_min(VREAL a, VREAL b) { return a < b ? a : b; }
 
-/* Vector twins of common.h's k_exp and k_log: the same reductions and
- * polynomials lane by lane (tests/test_kernel_math.py holds them to the
- * scalar helpers). */
+/* Vector twins of common.h's k_exp and k_log: the same reductions lane by lane
+ * and the same polynomial chains (K_EXP_POLY, K_LOG_POLY; tests/test_kernel_math.py
+ * holds them to the scalar helpers). */
 KINLINE VREAL kv_exp(VREAL x)
 {
 #ifdef KESCL_DOUBLE
@@ -104,30 +104,11 @@ KINLINE VREAL kv_exp(VREAL x)
     const VREAL t = xc * K_LOG2E;
     const VINT n = VINT_OF(t + (t >= R(0.0) ? (VREAL)R(0.5) : (VREAL)R(-0.5)));
     const VREAL r = xc - VREAL_OF(n) * K_LN2;
+    VREAL p;
+    K_EXP_POLY(p, r);
 #ifdef KESCL_DOUBLE
-    VREAL p = (VREAL)(R(1.0) / R(479001600.0));
-    p = p * r + R(1.0) / R(39916800.0);
-    p = p * r + R(1.0) / R(3628800.0);
-    p = p * r + R(1.0) / R(362880.0);
-    p = p * r + R(1.0) / R(40320.0);
-    p = p * r + R(1.0) / R(5040.0);
-    p = p * r + R(1.0) / R(720.0);
-    p = p * r + R(1.0) / R(120.0);
-    p = p * r + R(1.0) / R(24.0);
-    p = p * r + R(1.0) / R(6.0);
-    p = p * r + R(0.5);
-    p = p * r + R(1.0);
-    p = p * r + R(1.0);
     return p * as_double16((n + 1023L) << 52);
 #else
-    VREAL p = (VREAL)(R(1.0) / R(5040.0));
-    p = p * r + R(1.0) / R(720.0);
-    p = p * r + R(1.0) / R(120.0);
-    p = p * r + R(1.0) / R(24.0);
-    p = p * r + R(1.0) / R(6.0);
-    p = p * r + R(0.5);
-    p = p * r + R(1.0);
-    p = p * r + R(1.0);
     return p * as_float16((n + 127) << 23);
 #endif
 }
@@ -143,17 +124,8 @@ KINLINE VREAL kv_log(VREAL x)
     e = big ? e + 1L : e;
     const VREAL s = (m - R(1.0)) / (m + R(1.0));
     const VREAL s2 = s * s;
-    VREAL p = (VREAL)(R(1.0) / R(21.0));
-    p = p * s2 + R(1.0) / R(19.0);
-    p = p * s2 + R(1.0) / R(17.0);
-    p = p * s2 + R(1.0) / R(15.0);
-    p = p * s2 + R(1.0) / R(13.0);
-    p = p * s2 + R(1.0) / R(11.0);
-    p = p * s2 + R(1.0) / R(9.0);
-    p = p * s2 + R(1.0) / R(7.0);
-    p = p * s2 + R(1.0) / R(5.0);
-    p = p * s2 + R(1.0) / R(3.0);
-    p = p * s2 + R(1.0);
+    VREAL p;
+    K_LOG_POLY(p, s2);
     return R(2.0) * s * p + VREAL_OF(e) * K_LN2;
 #else
     const VINT bits = as_int16(kv_max(x, (VREAL)R(1e-37)));
@@ -164,11 +136,8 @@ KINLINE VREAL kv_log(VREAL x)
     e = big ? e + 1 : e;
     const VREAL s = (m - R(1.0)) / (m + R(1.0));
     const VREAL s2 = s * s;
-    VREAL p = (VREAL)(R(1.0) / R(9.0));
-    p = p * s2 + R(1.0) / R(7.0);
-    p = p * s2 + R(1.0) / R(5.0);
-    p = p * s2 + R(1.0) / R(3.0);
-    p = p * s2 + R(1.0);
+    VREAL p;
+    K_LOG_POLY(p, s2);
     return R(2.0) * s * p + VREAL_OF(e) * K_LN2;
 #endif
 }

@@ -14,7 +14,7 @@ from kescl.io.aniso import (HEADER_BYTES, aniso_size, lookup, moonray_indices, r
                             write_aniso_table)
 from kescl.models import model_from_dict
 from kescl.presets import EXAMPLE_FILES, example_model
-from models_common import write_aniso
+from models_common import KES_GRID_VARIANTS, variant_model, write_aniso
 from kescl.tables import CENTRE, LOWER_EDGE, SAMPLINGS
 from kescl.tabulate_aniso import (MOONRAY_SHAPE, AnisoTable, aniso_bin_centers, cell_directions,
                                   symmetry_plan, symmetry_savings, tabulate_aniso,
@@ -85,6 +85,15 @@ def test_symmetry_filled_cells_equal_the_model(model_fn, reciprocal, sampling):
     table = tabulate_aniso(model, SHAPE, reciprocal=reciprocal, sampling=sampling)
     assert_matches_reference(table.rgb.reshape(-1, 3).astype(np.float64), model, SHAPE, reciprocal,
                              sampling)
+
+
+@pytest.mark.parametrize("name, params", KES_GRID_VARIANTS)
+def test_kes_grid_programs_match_the_model_in_the_anisotropic_table(name, params):
+    """Every switch of the KES grid kernels (leaf, grazing cap, masking) at every cell, in the
+    table whose phi_h bins are single rotations (both halves of the turn)."""
+    model = variant_model(name, params)
+    table = tabulate_aniso(model, SHAPE)
+    assert_matches_reference(table.rgb.reshape(-1, 3).astype(np.float64), model, SHAPE)
 
 
 def test_symmetry_skips_what_it_should():

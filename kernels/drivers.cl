@@ -129,17 +129,6 @@ KINLINE grid_in_t grid_load(__global const REAL* restrict geom, size_t n_pad, si
     return in;
 }
 
-/* All lanes' destinations d run d0, d0 + step, d0 + 2 step, ...: -1 if so, else 0. */
-KINLINE int grid_run(uint16 d, int step)
-{
-    const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    const int16 m = as_int16(d) == (int16)(int)d.s0 + step * lane;
-    const int8 m8 = m.lo & m.hi;
-    const int4 m4 = m8.lo & m8.hi;
-    const int2 m2 = m4.lo & m4.hi;
-    return m2.s0 & m2.s1;
-}
-
 typedef VREAL __attribute__((aligned(sizeof(REAL)))) vreal_unaligned;  /* cells are 3 REALs apart */
 
 /* Store lane values of f at out[3 d] for the lanes' destinations d; nonzero when a lane
@@ -155,7 +144,7 @@ KINLINE uint grid_store(__global REAL* restrict out, __global const uint* restri
     *(VREAL*)gr = f.g;
     *(VREAL*)b = f.b;
     const uint16 d = *(__global const uint16*)(dest + g);
-    const int up = grid_run(d, 1), down = up ? 0 : grid_run(d, -1);
+    const int up = grid_run(as_int16(d), 1), down = up ? 0 : grid_run(as_int16(d), -1);
     if (up || down) {
         __attribute__((aligned(sizeof(VREAL)))) REAL rgb[3 * GRID_VW];
         for (int l = 0; l < GRID_VW; l++) {

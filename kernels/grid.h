@@ -87,6 +87,17 @@ KINLINE VREAL kv_sqrt_pos(VREAL x) { return KV_SQRT(x); }
 KINLINE VREAL kv_rcp_pos(VREAL x) { return R(1.0) / x; }
 #endif
 
+/* All lanes of d run d0, d0 + step, d0 + 2 step, ...: -1 if so, else 0 (step 0: all equal). */
+KINLINE int grid_run(int16 d, int step)
+{
+    const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const int16 m = d == (int16)d.s0 + step * lane;
+    const int8 m8 = m.lo & m.hi;
+    const int4 m4 = m8.lo & m8.hi;
+    const int2 m2 = m4.lo & m4.hi;
+    return m2.s0 & m2.s1;
+}
+
 /* Selects, not the clamp/fmax builtins: PoCL 3.0 leaves builtins as calls. */
 KINLINE VREAL kv_max(VREAL a, VREAL b) { return a > b ? a : b; }
 KINLINE VREAL kv_min(VREAL a, VREAL b) { return a < b ? a : b; }

@@ -101,15 +101,22 @@ KINLINE kes_grid_t kes_grid_cell(const grid_in_t* in, __global const REAL* restr
     const VINT iv = VINT_OF(kv_min(u, (VREAL)(nint - R(1.0))));  /* u >= 0: truncation is floor */
     const VREAL t = u - VREAL_OF(iv), s = R(1.0) - t;
     const VREAL b0 = s * s * s, b1 = R(3.0) * s * s * t, b2 = R(3.0) * s * t * t, b3 = t * t * t;
-    /* The coefficients of each lane's interval, gathered lane by lane (no vector gather in
-     * OpenCL C; once per cell, so it is not the hot loop). */
+    /* The coefficients of each lane's interval: cells come in theta_h order, so a
+     * work-item's lanes mostly share one interval (20 loads, broadcast); else
+     * gathered lane by lane (320 loads: no vector gather in OpenCL C). */
     const int n = (int)nint;
     __attribute__((aligned(sizeof(VREAL)))) REAL cf[KES_GRID_TABLES][GRID_VW];
-    __attribute__((aligned(sizeof(int16)))) int il[GRID_VW];
-    *(int16*)il = convert_int16(iv);
-    for (int l = 0; l < GRID_VW; l++) {
-        __global const REAL* restrict q = p + KES_NODE0 + il[l];
-        for (int m = 0; m < KES_GRID_TABLES; m++) cf[m][l] = q[m * n];
+    const int16 i16 = convert_int16(iv);
+    if (grid_run(i16, 0)) {
+        __global const REAL* restrict q = p + KES_NODE0 + i16.s0;
+        for (int m = 0; m < KES_GRID_TABLES; m++) *(VREAL*)cf[m] = (VREAL)q[m * n];
+    } else {
+        __attribute__((aligned(sizeof(int16)))) int il[GRID_VW];
+        *(int16*)il = i16;
+        for (int l = 0; l < GRID_VW; l++) {
+            __global const REAL* restrict q = p + KES_NODE0 + il[l];
+            for (int m = 0; m < KES_GRID_TABLES; m++) cf[m][l] = q[m * n];
+        }
     }
 #define KES_VCUBIC(k) (*(VREAL*)cf[4 * (k)] * b0 + *(VREAL*)cf[4 * (k) + 1] * b1 \
                        + *(VREAL*)cf[4 * (k) + 2] * b2 + *(VREAL*)cf[4 * (k) + 3] * b3)

@@ -12,16 +12,18 @@
  *   typedef struct { ... } grid_cell_t;          per-cell invariants (VREAL fields)
  *   #define GRID_TERMS n                         rotation-dependent terms (n >= 1)
  *   KINLINE grid_cell_t grid_cell(const grid_in_t* in, __global const REAL* restrict p);
- *   KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, REAL ca, REAL sa,
+ *   KINLINE void grid_terms(VREAL* t, const grid_cell_t* c, __global const REAL* restrict u,
  *                           __global const REAL* restrict p);
  *   KINLINE vrgb_t grid_value(const VREAL* mean, const grid_cell_t* c,
  *                             __global const REAL* restrict p);
  *
- * grid_terms gives the terms at the fabric rotation (cos, sin) = (ca, sa); the
- * drivers sum them over the rotations (the isotropic table) or take one (the
- * anisotropic table's phi_h bin) and grid_value turns their mean into RGB.
- * The rotation is uniform across the vector, so what depends on it alone is
- * scalar. Models without KESCL_GRID keep the scalar kescl_brdf path.
+ * grid_terms gives the terms at one fabric rotation, whose values u the host
+ * computes once per table (Model.grid_rotation_values: by default u = (cos, sin)
+ * of the rotation; a model puts there whatever depends on the rotation alone,
+ * since scalar work per rotation competes with the vector work for the same
+ * units); the drivers sum the terms over the rotations (the isotropic table) or
+ * take one (the anisotropic table's phi_h bin) and grid_value turns their mean
+ * into RGB. Models without KESCL_GRID keep the scalar kescl_brdf path.
  */
 #define GRID_VW 16
 
@@ -41,9 +43,11 @@ typedef int16 VINT;
 
 /* One vector of cells as the drivers hand it to a model, in the cell's own
  * frame (rotation 0): h = (st, 0, ct), wi = (ix, iy, ci), wo = (ox, oy, co),
- * cos(theta_d) = wi.h = cd, sin(theta_d) = sd. The rotation R_z(az) turns all
- * three; z components and cd are rotation-invariant. */
-typedef struct { VREAL st, ct, sd, cd, ix, iy, ci, ox, oy, co; } grid_in_t;
+ * cos(theta_d) = wi.h = cd, sin(theta_d) = sd, theta_h = th, and the azimuths
+ * of wi and wo modulo pi, pi and po (in [0, pi)). The rotation R_z(az) turns
+ * all three vectors (adding az to their azimuths); z components, cd and th are
+ * rotation-invariant. */
+typedef struct { VREAL st, ct, sd, cd, ix, iy, ci, ox, oy, co, th, pi, po; } grid_in_t;
 
 typedef struct { VREAL r, g, b; } vrgb_t;
 
@@ -83,13 +87,24 @@ KINLINE VREAL kv_sqrt_pos(VREAL x) { return KV_SQRT(x); }
 KINLINE VREAL kv_rcp_pos(VREAL x) { return R(1.0) / x; }
 #endif
 
+/* All lanes of d run d0, d0 + step, d0 + 2 step, ...: -1 if so, else 0 (step 0: all equal). */
+KINLINE int grid_run(int16 d, int step)
+{
+    const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const int16 m = d == (int16)d.s0 + step * lane;
+    const int8 m8 = m.lo & m.hi;
+    const int4 m4 = m8.lo & m8.hi;
+    const int2 m2 = m4.lo & m4.hi;
+    return m2.s0 & m2.s1;
+}
+
 /* Selects, not the clamp/fmax builtins: PoCL 3.0 leaves builtins as calls. */
 KINLINE VREAL kv_max(VREAL a, VREAL b) { return a > b ? a : b; }
 KINLINE VREAL kv_min(VREAL a, VREAL b) { return a < b ? a : b; }
 
-/* Vector twins of common.h's k_exp and k_log: the same reductions and
- * polynomials lane by lane (tests/test_kernel_math.py holds them to the
- * scalar helpers). */
+/* Vector twins of common.h's k_exp and k_log: the same reductions lane by lane
+ * and the same polynomial chains (K_EXP_POLY, K_LOG_POLY; tests/test_kernel_math.py
+ * holds them to the scalar helpers). */
 KINLINE VREAL kv_exp(VREAL x)
 {
 #ifdef KESCL_DOUBLE
@@ -100,30 +115,11 @@ KINLINE VREAL kv_exp(VREAL x)
     const VREAL t = xc * K_LOG2E;
     const VINT n = VINT_OF(t + (t >= R(0.0) ? (VREAL)R(0.5) : (VREAL)R(-0.5)));
     const VREAL r = xc - VREAL_OF(n) * K_LN2;
+    VREAL p;
+    K_EXP_POLY(p, r);
 #ifdef KESCL_DOUBLE
-    VREAL p = (VREAL)(R(1.0) / R(479001600.0));
-    p = p * r + R(1.0) / R(39916800.0);
-    p = p * r + R(1.0) / R(3628800.0);
-    p = p * r + R(1.0) / R(362880.0);
-    p = p * r + R(1.0) / R(40320.0);
-    p = p * r + R(1.0) / R(5040.0);
-    p = p * r + R(1.0) / R(720.0);
-    p = p * r + R(1.0) / R(120.0);
-    p = p * r + R(1.0) / R(24.0);
-    p = p * r + R(1.0) / R(6.0);
-    p = p * r + R(0.5);
-    p = p * r + R(1.0);
-    p = p * r + R(1.0);
     return p * as_double16((n + 1023L) << 52);
 #else
-    VREAL p = (VREAL)(R(1.0) / R(5040.0));
-    p = p * r + R(1.0) / R(720.0);
-    p = p * r + R(1.0) / R(120.0);
-    p = p * r + R(1.0) / R(24.0);
-    p = p * r + R(1.0) / R(6.0);
-    p = p * r + R(0.5);
-    p = p * r + R(1.0);
-    p = p * r + R(1.0);
     return p * as_float16((n + 127) << 23);
 #endif
 }
@@ -139,17 +135,8 @@ KINLINE VREAL kv_log(VREAL x)
     e = big ? e + 1L : e;
     const VREAL s = (m - R(1.0)) / (m + R(1.0));
     const VREAL s2 = s * s;
-    VREAL p = (VREAL)(R(1.0) / R(21.0));
-    p = p * s2 + R(1.0) / R(19.0);
-    p = p * s2 + R(1.0) / R(17.0);
-    p = p * s2 + R(1.0) / R(15.0);
-    p = p * s2 + R(1.0) / R(13.0);
-    p = p * s2 + R(1.0) / R(11.0);
-    p = p * s2 + R(1.0) / R(9.0);
-    p = p * s2 + R(1.0) / R(7.0);
-    p = p * s2 + R(1.0) / R(5.0);
-    p = p * s2 + R(1.0) / R(3.0);
-    p = p * s2 + R(1.0);
+    VREAL p;
+    K_LOG_POLY(p, s2);
     return R(2.0) * s * p + VREAL_OF(e) * K_LN2;
 #else
     const VINT bits = as_int16(kv_max(x, (VREAL)R(1e-37)));
@@ -160,11 +147,8 @@ KINLINE VREAL kv_log(VREAL x)
     e = big ? e + 1 : e;
     const VREAL s = (m - R(1.0)) / (m + R(1.0));
     const VREAL s2 = s * s;
-    VREAL p = (VREAL)(R(1.0) / R(9.0));
-    p = p * s2 + R(1.0) / R(7.0);
-    p = p * s2 + R(1.0) / R(5.0);
-    p = p * s2 + R(1.0) / R(3.0);
-    p = p * s2 + R(1.0);
+    VREAL p;
+    K_LOG_POLY(p, s2);
     return R(2.0) * s * p + VREAL_OF(e) * K_LN2;
 #endif
 }

@@ -14,6 +14,7 @@ What is skipped, and why it is safe:
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import numpy as np
 
@@ -67,6 +68,17 @@ def azimuth_angles(n_azimuth: int) -> np.ndarray:
     if n_azimuth < 1:
         raise KesclError(f"--azimuths must be at least 1, got {n_azimuth}.")
     return (np.arange(n_azimuth) + 0.5) * (np.pi / n_azimuth)
+
+
+def grid_rotations(model: Model, n_azimuth: int) -> np.ndarray:
+    """The rotations the grid kernel evaluates for an n-rotation average: all of
+    azimuth_angles(n), or the first half when psi and pi - psi give every cell the same
+    value (Model.half_vector_anisotropy with mirror symmetry; n even, so the midpoints
+    pair up), whose mean is then the same average."""
+    az = azimuth_angles(n_azimuth)
+    if model.half_vector_anisotropy and model.mirror_symmetric and n_azimuth % 2 == 0:
+        return az[: n_azimuth // 2]
+    return az
 
 
 def _cell_cosines(axes, i, j, k):
@@ -142,19 +154,25 @@ def check_table_values(values: np.ndarray, model: Model) -> None:
                          "negative table cells; nothing was written (please report this model file).")
 
 
+GRID_PLANES = 13  # planes of grid_planes (grid_in_t in kernels/grid.h)
+
+
 def grid_planes(theta_h, theta_d, phi_d) -> np.ndarray:
     """The rotation-invariant geometry of cells (float64), as the grid kernels read it.
 
-    (10, N) planes st, ct, sd, cd, ix, iy, ci, ox, oy, co: the cell in its own
-    frame, h = (st, 0, ct), wi = (ix, iy, ci), wo = (ox, oy, co) (kernels/grid.h).
-    Computed in float64 so that z components near grazing keep their digits.
+    (GRID_PLANES, N) planes st, ct, sd, cd, ix, iy, ci, ox, oy, co, th, pi, po: the cell
+    in its own frame, h = (st, 0, ct), wi = (ix, iy, ci), wo = (ox, oy, co), th = theta_h,
+    pi, po the azimuths of wi and wo modulo pi (kernels/grid.h). Computed in float64 so
+    that z components near grazing keep their digits and no kernel needs an arc tangent.
     """
     st, ct, sd, cd = np.sin(theta_h), np.cos(theta_h), np.sin(theta_d), np.cos(theta_d)
     sp, cp = np.sin(phi_d), np.cos(phi_d)
     dx, dy = sd * cp, sd * sp
     a, b = ct * cd, st * dx
-    return np.stack([st, ct, sd, cd, ct * dx + st * cd, dy, a - b,
-                     -ct * dx + st * cd, -dy, a + b])
+    ix, ox = ct * dx + st * cd, -ct * dx + st * cd
+    th = np.broadcast_to(theta_h, np.shape(st))
+    return np.stack([st, ct, sd, cd, ix, dy, a - b, ox, -dy, a + b, th,
+                     np.mod(np.arctan2(dy, ix), np.pi), np.mod(np.arctan2(-dy, ox), np.pi)])
 
 
 def padded(a: np.ndarray, multiple: int) -> np.ndarray:
@@ -178,8 +196,9 @@ GRID_PAD = GRID_VW * GRID_LOCAL  # cell lists are padded to a multiple of this
 
 class _IsoGridPlan:
     """Device buffers of one grid shape, made once per process and reused by every model:
-    the cells' geometry planes, their destinations in the table (and mirrors), and
-    the output table itself, zeroed once (below-horizon cells are never written)."""
+    the cells' geometry planes, their destinations in the table (and mirrors), and a
+    device table, zeroed once, for timing the kernel alone (IsoGridJob.table writes each
+    caller's table in place instead)."""
 
     def __init__(self, shape: tuple[int, int, int], fold: bool, dtype):
         import pyopencl as cl
@@ -209,17 +228,16 @@ def _iso_grid_plan(shape, fold: bool, dtype) -> _IsoGridPlan:
     return _IsoGridPlan(shape, fold, np.dtype(dtype).type)
 
 
-@functools.lru_cache(maxsize=16)
-def _rotation_buffers(n_azimuth: int, dtype):
-    """cos, sin of the rotations averaged, on the device (one pair per rotation count)."""
+def rotation_buffer(model: Model, az: np.ndarray, dtype):
+    """The model's per-rotation values at rotations az on the device (grid_terms' u), and
+    their stride: computed once per table in float64, so no kernel redoes them per cell."""
     import pyopencl as cl
 
     from kescl.cl.context import get_context
 
-    az = azimuth_angles(n_azimuth)
-    mf = cl.mem_flags
-    return tuple(cl.Buffer(get_context(), mf.READ_ONLY | mf.COPY_HOST_PTR,
-                           hostbuf=np.ascontiguousarray(f(az), dtype=dtype)) for f in (np.cos, np.sin))
+    values = np.ascontiguousarray(model.grid_rotation_values(np.asarray(az, dtype=np.float64)), dtype=dtype)
+    buf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=values)
+    return buf, np.uint32(values.shape[1])
 
 
 @functools.lru_cache(maxsize=32)
@@ -241,48 +259,65 @@ class IsoGridJob:
 
         self.q, self.dtype, self.shape, self.n_azimuth = get_queue(), dtype, tuple(shape), n_azimuth
         self.plan = _iso_grid_plan(self.shape, model.iso_mirror_symmetric, np.dtype(dtype).str)
-        self.rotations = _rotation_buffers(n_azimuth, np.dtype(dtype).str)
+        az = grid_rotations(model, n_azimuth)
+        self.n_computed = len(az)
+        self.rotations = rotation_buffer(model, az, dtype)
         self.pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                               hostbuf=np.ascontiguousarray(model.pack(), dtype=dtype))
         self.kernel = _kernel(prog, "tabulate_iso_grid")
         # Partial sums over blocks of ~sqrt(n) rotations: float32 rounding then grows as 2 sqrt(n).
-        self.block = max(1, int(np.ceil(np.sqrt(n_azimuth))))
+        self.block = max(1, int(np.ceil(np.sqrt(self.n_computed))))
 
-    def run_kernel(self, bar=None) -> None:
-        """Every cell, all rotations, into the device table: one launch, or a few to
+    def run_kernel(self, bar=None, out=None) -> None:
+        """Every cell, all rotations, into the table buffer ``out`` (by default the plan's
+        device table, which only timing the kernel alone uses): one launch, or a few to
         move a progress bar."""
         import pyopencl as cl
 
         plan = self.plan
+        out = plan.out if out is None else out
         cl.enqueue_fill_buffer(self.q, plan.bad, np.uint32(0), 0, 4)
         step = plan.n_pad if bar is None else CELLS_PER_LAUNCH // 4 // GRID_PAD * GRID_PAD
         for start in range(0, plan.n_pad, step):
             count = min(step, plan.n_pad - start)
             self.kernel(self.q, (count // GRID_VW,), (GRID_LOCAL,), plan.geom, np.uint32(plan.n_pad), plan.dest,
-                        plan.dest2, *self.rotations, np.uint32(self.n_azimuth), np.uint32(self.block),
-                        self.pbuf, plan.out, plan.bad, global_offset=(start // GRID_VW,))
+                        plan.dest2, *self.rotations, np.uint32(self.n_computed), np.uint32(self.block),
+                        self.pbuf, out, plan.bad, global_offset=(start // GRID_VW,))
             if bar is not None:
                 self.q.finish()
                 bar.update(min(count, max(plan.n_cells - start, 0)) * self.n_azimuth)
         self.q.finish()
 
-    def read(self) -> tuple[np.ndarray, bool]:
-        """The table (n_th, n_td, n_pd, 3), one pass from the device to a new host array,
-        and whether the kernel saw a non-finite or negative value."""
+    def table(self, bar=None) -> tuple[np.ndarray, bool]:
+        """The table (n_th, n_td, n_pd, 3) in a new host array, and whether the kernel saw a
+        non-finite or negative value. The kernel writes the array itself (a USE_HOST_PTR
+        buffer: PoCL's CPU device computes in host memory), so nothing is copied; it starts
+        as fresh zero pages (below-horizon cells are never written), whose first touch
+        happens in the kernel's threads rather than in a single-threaded read-back."""
         import pyopencl as cl
 
-        rgb = np.empty(self.shape + (3,), dtype=self.dtype)
+        from kescl.cl.context import get_context
+
+        ctx, itemsize = get_context(), np.dtype(self.dtype).itemsize
+        align = max(ctx.devices[0].mem_base_addr_align // 8, itemsize)  # bits -> bytes
+        raw = np.zeros(self.plan.size + align // itemsize, dtype=self.dtype)
+        start = (-raw.ctypes.data % align) // itemsize
+        rgb = raw[start:start + self.plan.size]
+        buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=rgb)
+        self.run_kernel(bar, buf)
         bad = np.zeros(1, np.uint32)
-        cl.enqueue_copy(self.q, bad, self.plan.bad, is_blocking=False)  # in order: done with the next
-        cl.enqueue_copy(self.q, rgb, self.plan.out)  # blocking
-        return rgb, bool(bad[0])
+        cl.enqueue_copy(self.q, bad, self.plan.bad)
+        # a map makes the host memory current wherever the device keeps its own copy
+        mapped, _ = cl.enqueue_map_buffer(self.q, buf, cl.map_flags.READ, 0, rgb.shape, rgb.dtype)
+        mapped.base.release(self.q)
+        self.q.finish()
+        buf.release()
+        return rgb.reshape(self.shape + (3,)), bool(bad[0])
 
 
 def _tabulate_iso_grid(model: Model, prog, n_azimuth: int, dtype, shape, bar) -> np.ndarray:
-    """The grid path: the table assembled and checked on the device, read back in one pass."""
-    job = IsoGridJob(model, prog, n_azimuth, dtype, shape)
-    job.run_kernel(bar)
-    rgb, bad = job.read()
+    """The grid path: the table assembled and checked on the device, written in place."""
+    rgb, bad = IsoGridJob(model, prog, n_azimuth, dtype, shape).table(bar)
     if bad:
         check_table_values(rgb, model)
     return rgb
@@ -370,13 +405,15 @@ def tabulate_iso(model: Model, n_azimuth: int | None = None, precision: str = "f
     shape = tuple(int(n) for n in shape)
     prog = program_for(model, precision == "float64", specialise=True)
     n_cells = len(_computed(shape, model.iso_mirror_symmetric)[0])
-    with progress(total=n_cells * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
-                  unit_scale=True, enabled=show_progress) as bar:
+    # no bar object at all when off (even a disabled tqdm costs milliseconds per table)
+    bar_context = (progress(total=n_cells * n_azimuth, desc=f"tabulate {model.name}", unit="eval",
+                            unit_scale=True) if show_progress else contextlib.nullcontext())
+    with bar_context as bar:
         if grid_kernels(prog):
-            rgb = _tabulate_iso_grid(model, prog, n_azimuth, dtype, shape, bar if show_progress else None)
+            rgb = _tabulate_iso_grid(model, prog, n_azimuth, dtype, shape, bar)  # checked on the device
         else:
-            rgb = _tabulate_iso_scalar(model, prog, n_azimuth, dtype, shape, bar if show_progress else None)
-    check_table_values(rgb, model)
+            rgb = _tabulate_iso_scalar(model, prog, n_azimuth, dtype, shape, bar)
+            check_table_values(rgb, model)
     meta = {"model": model.name, "n_azimuth": n_azimuth, "azimuth_rule": rule, "precision": precision,
             "phi_d_folded": model.iso_mirror_symmetric, **energy_provenance(model)}
     return IsoTable(rgb=rgb, valid=_grid(shape, model.iso_mirror_symmetric)[0].copy(), meta=meta)

@@ -442,6 +442,44 @@ def test_smith_table_matches_adaptive_quadrature():
                       OFF_NODE[1::2])
 
 
+def test_z_and_the_smith_table_split_at_the_leaf_are_the_plain_rule_sums():
+    """Kept split at the four-leaf factor (so a fit moving a, b, c reuses the rest), Z and B are
+    still the plain rule's sums of rho, reordered."""
+    from kescl.models.kes import MASK_NP, MASK_NT, hemisphere_rule
+
+    model = model_from_dict({"model": "kes-microfacet", "params": {
+        **broad_params(), "correction_a": 1.5, "correction_b": 0.8, "correction_c": 6.0}})
+    cv = model.curves
+    T, P, W = hemisphere_rule(cv)
+    st_ = np.sin(T)
+    plain_z = 2.0 * np.sum(cv.rho_at(T, st_ * np.cos(P), st_ * np.sin(P)) * np.cos(T) * W)
+    assert model.z == pytest.approx(plain_z, rel=1e-13)
+    T, P, W = hemisphere_rule(cv, 2.0 * math.pi)
+    st_ = np.sin(T)
+    m = np.stack(np.broadcast_arrays(st_ * np.cos(P), st_ * np.sin(P), np.cos(T)), -1).reshape(-1, 3)
+    d = (cv.rho_at(T, st_ * np.cos(P), st_ * np.sin(P)) * W).ravel() / model.z
+    for i, j in ((MASK_NT - 1, 6), (30, 0), (40, 13), (12, 21)):
+        t, p = math.acos(1.0 - i / (MASK_NT - 1)), j * math.pi / MASK_NP
+        w = np.array([math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)])
+        assert model.backfacing[i, j] == pytest.approx(np.sum(np.maximum(-(m @ w), 0.0) * d), rel=1e-12)
+
+
+def test_the_smith_table_is_kept_while_only_diffuse_specular_and_eta_move():
+    from kescl.models import kes
+
+    model = model_from_dict({"model": "kes-microfacet", "params": {**broad_params(), "correction_a": 0.5}})
+    model.pack()
+    tables, leafless = kes._backfacing_table.cache_info().misses, kes._backfacing_split.cache_info().misses
+    moved = model.with_params(diffuse=[0.1, 0.2, 0.3], specular=[0.5, 0.4, 0.3], eta=2.0)
+    np.testing.assert_array_equal(moved.pack()[-model.backfacing.size:], model.backfacing.ravel())
+    assert kes._backfacing_table.cache_info().misses == tables
+    # new four-leaf parameters: a new table, from the same leafless sums
+    leaf = model.with_params(correction_a=2.0, correction_b=1.5, correction_c=9.0)
+    assert not np.array_equal(leaf.backfacing, model.backfacing)
+    assert kes._backfacing_table.cache_info().misses == tables + 1
+    assert kes._backfacing_split.cache_info().misses == leafless
+
+
 @pytest.mark.slow
 def test_smith_table_matches_adaptive_quadrature_slow():
     check_smith_table(model_from_dict({"model": "kes-microfacet", "params": broad_params()}))

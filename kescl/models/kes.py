@@ -72,11 +72,17 @@ Forms:
 * ``kes-microfacet``: the KES distribution as a normalised microfacet NDF,
   D(h) = rho(theta_h, phi_h) / Z with Z = integral of rho cos theta_h over the
   hemisphere (by :func:`hemisphere_rule`, which follows the nodes and cusps),
-  masking G by the ``masking`` choice: ``smith``, height-correlated
+  masking G by the ``masking`` choice: ``smith`` (the default), height-correlated
   G = 1 / (1 + Lambda_i + Lambda_o) from D's own projected area, Lambda = B / cos theta
   with B the back-facing projected area (:func:`backfacing_area`, a table read
   bilinearly); or ``v-cavity``, G = min(1, 2 h_z cos theta_i / (wi.h), 2 h_z cos theta_o /
-  (wo.h)) (the default); and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
+  (wo.h)). Smith is the default because it is the masking of the distribution D
+  itself (G1 = cos theta / projected area of D toward the direction), so the lobe
+  conserves what D says is visible; V-cavity imposes symmetric V grooves that a measured
+  KES distribution does not have. Z and the Smith table are cached per
+  distribution and split at the four-leaf factor (:class:`_LeafSplit`), so a fit
+  that moves diffuse, specular and eta reuses them and one that moves a, b, c
+  pays a matrix-vector product; and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
   cos theta_d = |wi + wo| / 2 (symmetric, so reciprocal bit for bit), the
   denominator floored at DEN_FLOOR (pairs within ~1e-5 degrees of the horizon)
   so f stays finite. With rho_d + rho_s <= 1 its directional albedo is <= 1.
@@ -102,7 +108,7 @@ N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of t
 BLEND_FRACTION = 0.99  # the mirror blend ends at this fraction of the first node
 GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
 MASKING = ("smith", "v-cavity")  # kes-microfacet's masking choices
-DEFAULT_MASKING = "v-cavity"  # until the fitter reuses the Smith table (formats/model.md)
+DEFAULT_MASKING = "smith"  # the one consistent with D (formats/model.md)
 MASK_NT = 46  # Smith table: the direction's cos(theta) at 1, 44/45, ..., 0 (dense toward grazing)
 MASK_NP = 24  # ... times phi at 0, 7.5, ..., 172.5 degrees (D is pi-periodic), plus a wrap column
 
@@ -393,7 +399,9 @@ def _normalisation(key: tuple) -> float:
     split, mass, plain = _z_split(key[: len(SHAPE_PARAMS)])
     if cv.a == 0.0:
         return 2.0 * plain
-    return float(2.0 * (plain + cv.a * (split.g(cv) @ (mass @ split.sin4 ** cv.c))))  # psi over [0, pi): x2
+    # einsum, not BLAS (whose threads contend with the OpenCL device's during a fit: losses.py)
+    leaf = np.einsum("t,tp,p->", split.g(cv), mass, split.sin4 ** cv.c)
+    return float(2.0 * (plain + cv.a * leaf))  # psi over [0, pi): x2 by the period
 
 
 def normalisation(params: dict) -> float:
@@ -428,14 +436,19 @@ def _backfacing_split(shape_key: tuple) -> tuple:
     w = -_mask_directions()
     st, ct = np.sin(split.theta), np.cos(split.theta)
     cp, sp, mass = np.cos(split.psi[order]), np.sin(split.psi[order]), mass[:, order]  # by class
-    part = np.empty((rows.size, w.shape[0], values.size))
+    # a facet at theta_h faces away from w only if theta > 90 deg - theta_h (cos theta < sin theta_h):
+    # the table rows nearer the normal get nothing from it
+    cos_w = np.linspace(1.0, 0.0, MASK_NT)
+    part = np.zeros((rows.size, w.shape[0], values.size))
     back = np.empty((w.shape[0], cp.size))
     for k, r in enumerate(rows):
+        lo = MASK_NP * int(np.argmax(cos_w < st[r])) if st[r] > 0.0 else w.shape[0]
+        b = back[lo:]
         m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])          # (3, psi)
-        np.matmul(w, m, out=back)                                                # -w.m
-        np.maximum(back, 0.0, out=back)
-        np.multiply(back, mass[r], out=back)
-        part[k] = np.add.reduceat(back, starts, axis=1)
+        np.matmul(w[lo:], m, out=b)                                              # -w.m
+        np.maximum(b, 0.0, out=b)
+        np.multiply(b, mass[r], out=b)
+        part[k, lo:] = np.add.reduceat(b, starts, axis=1)
     return split, rows, part, part.sum(axis=(0, 2)), sin4
 
 
@@ -448,8 +461,8 @@ def _backfacing_table(key: tuple) -> np.ndarray:
     split, rows, part, plain, sin4 = _backfacing_split(key[: len(SHAPE_PARAMS)])
     out = plain.copy()
     if cv.a != 0.0 and rows.size:
-        g = split.g(cv)[rows]
-        out += cv.a * ((g @ part.reshape(rows.size, -1)).reshape(part.shape[1:]) @ sin4 ** cv.c)
+        by_row = np.einsum("rwj,j->rw", part, sin4 ** cv.c)  # einsum, not BLAS: as Z
+        out += cv.a * np.einsum("r,rw->w", split.g(cv)[rows], by_row)
     out = out.reshape(MASK_NT, MASK_NP) / _normalisation(key)
     out[0] = 0.0  # the normal sees no back-facing facet
     return np.concatenate([out, out[:, :1]], axis=1)  # wrap column: phi = pi is phi = 0

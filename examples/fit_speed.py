@@ -70,9 +70,10 @@ def main() -> None:
     for name, masking in CASES:
         for label, tree in trees.items():
             r = run(tree, captures, name, masking, args.budget)
+            # (the optimiser's global and local stages see strides of 1,024 and 8,192 samples, the
+            # polish all of them: evaluations per second are the fit's, not one sample count's)
             r = {"bench": "fit-speed", "tree": label, "model": name, **r,
-                 "evaluations_per_s": round(r["evaluations"] / r["wall_s"], 1),
-                 "sample_evaluations_per_s": round(r["evaluations"] * r["samples"] / r["wall_s"])}
+                 "evaluations_per_s": round(r["evaluations"] / r["wall_s"], 1)}
             results[(name, masking, label)] = r
             print(json.dumps(r), flush=True)
     for name, masking in CASES:

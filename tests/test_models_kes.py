@@ -85,6 +85,19 @@ def test_kernel_matches_reference(name, correction, dir_pairs):
     assert rel_err(k32[ok], ref[ok]) < bound
 
 
+@pytest.mark.parametrize("masking, choices", [("smith", {}), ("smith", {"masking": "smith"}),
+                                              ("v-cavity", {"masking": "v-cavity"})])
+def test_a_fits_program_leaves_out_the_masking_not_chosen(masking, choices, dir_pairs):
+    """A fit builds its program from its parameters' choices (a choice absent from them is the
+    model's default, as in the models it packs), and leaves out the other masking."""
+    from kescl.cl.evaluate import DirectionEvaluator
+
+    model = example_model("kes-microfacet").with_params(masking=masking, correction_a=1.0)
+    wi, wo = dir_pairs
+    got = DirectionEvaluator(type(model), wi, wo, choices=choices)(model.pack())
+    assert rel_err(got, model.reference(wi, wo), 0.0) < 1e-12
+
+
 @pytest.mark.parametrize("name", FORMS)
 def test_float32_tabulation_matches_reference(name, rng):
     """The table path gets the exact half vector, so the 1e-5 bound holds on every cell."""

@@ -620,7 +620,8 @@ class KesMicrofacet(_KesBase):
     @classmethod
     def choice_defines(cls, params: dict) -> tuple[str, ...]:
         # the masking not chosen is left out (of a fit's program too: it computed both)
-        smith = params.get("masking", DEFAULT_MASKING) == "smith"
+        masking = params.get("masking", next(p.default for p in cls.choices if p.name == "masking"))
+        smith = masking == "smith"
         return ("KES_NO_VCAVITY" if smith else "KES_NO_SMITH",)
 
     @property

@@ -419,37 +419,40 @@ def _mask_directions() -> np.ndarray:
 @lru_cache(maxsize=2)  # ~70 MB each for a 126 x 960 rule
 def _backfacing_split(shape_key: tuple) -> tuple:
     """The Smith table's sums over the rule (full turn of psi) without the leaf factor:
-    B0(w) = sum over m of max(-w.m, 0) rho0(m) dm, and R[theta, w, j], the same sum over one
-    theta_h row and the psi points where |sin 4 psi| takes its j-th value (the rule repeats
-    itself in every octant, mirrored, so there are few), which the leaf factor weights by
-    g(theta) a |sin 4 psi_j|^c."""
+    B0(w) = sum over m of max(-w.m, 0) rho0(m) dm, and per theta_h row the same sum over the
+    psi points where |sin 4 psi| takes its j-th value (the rule repeats itself in every octant,
+    mirrored, so there are few), which the leaf factor weights by g(theta) a |sin 4 psi_j|^c.
+    A facet at theta_h faces away from w only if cos theta_w < sin theta_h, so each row's sums
+    start at the first table row it reaches; rows are grouped by that start (ends of blocks)."""
     split = _LeafSplit(shape_key, 2.0 * math.pi)
     mass = split.plain * split.weight                                       # (theta, psi)
     # points that together hold under 1e-14 of the leafless mass cannot matter (B <= that mass, and
     # the leaf factor is at most 21); rows holding none of it are skipped, most of a narrow lobe's
     mass = np.where(mass > 1e-14 * mass.sum() / mass.size, mass, 0.0)
-    rows = np.nonzero(mass.any(axis=1))[0]
+    st, ct = np.sin(split.theta), np.cos(split.theta)
+    rows = np.nonzero(mass.any(axis=1) & (st > 0.0))[0]
     values, inverse = np.unique(np.round(split.sin4, 12), return_inverse=True)
     order = np.argsort(inverse, kind="stable")
     starts = np.searchsorted(inverse[order], np.arange(values.size))
     sin4 = np.array([split.sin4[inverse == j].mean() for j in range(values.size)])
     w = -_mask_directions()
-    st, ct = np.sin(split.theta), np.cos(split.theta)
     cp, sp, mass = np.cos(split.psi[order]), np.sin(split.psi[order]), mass[:, order]  # by class
-    # a facet at theta_h faces away from w only if theta > 90 deg - theta_h (cos theta < sin theta_h):
-    # the table rows nearer the normal get nothing from it
-    cos_w = np.linspace(1.0, 0.0, MASK_NT)
-    part = np.zeros((rows.size, w.shape[0], values.size))
-    back = np.empty((w.shape[0], cp.size))
-    for k, r in enumerate(rows):
-        lo = MASK_NP * int(np.argmax(cos_w < st[r])) if st[r] > 0.0 else w.shape[0]
-        b = back[lo:]
-        m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])          # (3, psi)
-        np.matmul(w[lo:], m, out=b)                                              # -w.m
-        np.maximum(b, 0.0, out=b)
-        np.multiply(b, mass[r], out=b)
-        part[k, lo:] = np.add.reduceat(b, starts, axis=1)
-    return split, rows, part, part.sum(axis=(0, 2)), sin4
+    first = MASK_NP * np.argmax(np.linspace(1.0, 0.0, MASK_NT)[None, :] < st[rows, None], axis=1)
+    plain = np.zeros(w.shape[0])
+    blocks = []                                          # (rows, first table index, sums)
+    for lo in np.unique(first):
+        group = rows[first == lo]
+        part = np.empty((group.size, w.shape[0] - lo, values.size))
+        back = np.empty((w.shape[0] - lo, cp.size))
+        for k, r in enumerate(group):
+            m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])      # (3, psi)
+            np.matmul(w[lo:], m, out=back)                                       # -w.m
+            np.maximum(back, 0.0, out=back)
+            np.multiply(back, mass[r], out=back)
+            part[k] = np.add.reduceat(back, starts, axis=1)
+        plain[lo:] += part.sum(axis=(0, 2))
+        blocks.append((group, int(lo), part))
+    return split, blocks, plain, sin4
 
 
 @lru_cache(maxsize=256)
@@ -458,11 +461,12 @@ def _backfacing_table(key: tuple) -> np.ndarray:
     # turn of psi (max(-w.m, 0) is not pi-periodic), with D normalised by the cached Z; a fit that
     # moves only a, b and c reuses the leafless sums.
     cv = _curves(key)
-    split, rows, part, plain, sin4 = _backfacing_split(key[: len(SHAPE_PARAMS)])
+    split, blocks, plain, sin4 = _backfacing_split(key[: len(SHAPE_PARAMS)])
     out = plain.copy()
-    if cv.a != 0.0 and rows.size:
-        by_row = np.einsum("rwj,j->rw", part, sin4 ** cv.c)  # einsum, not BLAS: as Z
-        out += cv.a * np.einsum("r,rw->w", split.g(cv)[rows], by_row)
+    if cv.a != 0.0:
+        g, h = split.g(cv), sin4 ** cv.c
+        for group, lo, part in blocks:  # einsum, not BLAS: as Z
+            out[lo:] += cv.a * np.einsum("r,rw->w", g[group], np.einsum("rwj,j->rw", part, h))
     out = out.reshape(MASK_NT, MASK_NP) / _normalisation(key)
     out[0] = 0.0  # the normal sees no back-facing facet
     return np.concatenate([out, out[:, :1]], axis=1)  # wrap column: phi = pi is phi = 0

@@ -105,7 +105,7 @@ def test_time_budget_returns_a_valid_model():
 def test_kes_microfacet_fit_respects_the_energy_bound_and_fits_eta():
     spec = fabric_capture(SPECULAR_POSES, noise=0.005, seed=1)
     full = fabric_capture(FULL_REDUCED_POSES[::16], noise=0.01, seed=2)
-    # One local start: the Smith table is rebuilt (seconds) for each new set of curves.
+    # One local start keeps it short.
     model, prov = fit_model([spec, full], "kes-microfacet", optimizer="LN_BOBYQA", starts=1, progress=False)
     total = np.asarray(model.params["diffuse"]) + np.asarray(model.params["specular"])
     assert np.all(total <= 1.0 + 1e-12)
@@ -274,14 +274,13 @@ def test_decoded_points_are_always_inside_the_bounds(xs, per_channel):
 
 def test_a_models_choice_survives_the_parameter_box():
     """A choice parameter (kes-microfacet's masking) is carried through the box untouched:
-    encoding a smith-masked start used to fail converting 'smith' to a float (V-cavity here: not
-    the default, so a choice the box dropped would show)."""
+    encoding a smith-masked start used to fail converting 'smith' to a float."""
     from kescl.fit.space import ParameterSpace
     from kescl.presets import example_model
 
     satin = example_model("kes-microfacet")
-    start = satin.with_params(masking="v-cavity").params
+    start = satin.with_params(masking="smith").params
     space = ParameterSpace(type(satin), start, ["eta", "diffuse"], rgb_per_channel=False)
     model = space.model(space.encode(start))
-    assert model.params["masking"] == "v-cavity"
+    assert model.params["masking"] == "smith"
     assert model.params["eta"] == pytest.approx(start["eta"])

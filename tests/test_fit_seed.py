@@ -134,7 +134,7 @@ def test_microfacet_seed_fit_reproduces_its_own_specular_plane():
     (A bright diffuse floor read as microfacets can exceed the energy bound; see kescl.fit.seed.)"""
     truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=[0.02, 0.017, 0.015])
     cap = model_capture(truth, SPECULAR_POSES)
-    # One local start: the Smith table is rebuilt (seconds) for each new set of curves.
+    # One local start keeps it short.
     model, prov = fit_model([cap], "kes-microfacet", optimizer="LN_BOBYQA", starts=1, progress=False)
     assert set(prov["fit"]["held"]) == {"eta", "correction_a", "correction_b", "correction_c"}
     assert prov["fit"]["error"]["rel_err"] < 0.02

@@ -65,11 +65,11 @@ def test_tabulate_kernel_vectorises(name, correction_a, tmp_path):
                       "show_progress=False)\n", tmp_path)
 
 
-def test_v_cavity_table_kernel_vectorises(tmp_path):
-    """The presets' kes-microfacet uses Smith masking (the default); the V-cavity program must vectorise too."""
+def test_smith_table_kernel_vectorises(tmp_path):
+    """The presets' kes-microfacet uses V-cavity masking; the Smith program must vectorise too."""
     assert_vectorises("from kescl.presets import example_model\n"
                       "from kescl.tabulate import tabulate_iso\n"
-                      "tabulate_iso(example_model('kes-microfacet').with_params(masking='v-cavity'), 1, "
+                      "tabulate_iso(example_model('kes-microfacet').with_params(masking='smith'), 1, "
                       "shape=(8, 8, 16), show_progress=False)\n", tmp_path)
 
 

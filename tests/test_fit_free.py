@@ -105,7 +105,7 @@ def test_time_budget_returns_a_valid_model():
 def test_kes_microfacet_fit_respects_the_energy_bound_and_fits_eta():
     spec = fabric_capture(SPECULAR_POSES, noise=0.005, seed=1)
     full = fabric_capture(FULL_REDUCED_POSES[::16], noise=0.01, seed=2)
-    # Each evaluation recomputes the form's normalisation (about 13 ms): one local start keeps it short.
+    # One local start keeps it short.
     model, prov = fit_model([spec, full], "kes-microfacet", optimizer="LN_BOBYQA", starts=1, progress=False)
     total = np.asarray(model.params["diffuse"]) + np.asarray(model.params["specular"])
     assert np.all(total <= 1.0 + 1e-12)

@@ -76,7 +76,14 @@ Forms:
   G = 1 / (1 + Lambda_i + Lambda_o) from D's own projected area, Lambda = B / cos theta
   with B the back-facing projected area (:func:`backfacing_area`, a table read
   bilinearly); or ``v-cavity``, G = min(1, 2 h_z cos theta_i / (wi.h), 2 h_z cos theta_o /
-  (wo.h)) (the default); and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
+  (wo.h)), the default. Smith is the physically consistent one: the masking of the
+  distribution D itself (G1 = cos theta / projected area of D toward the direction), where
+  V-cavity imposes symmetric V grooves that a measured KES distribution does not have. It
+  is not the default yet because seed mode divides the specular plane by the form at flat
+  unit curves, whose Smith G is not the fabric's (formats/model.md). Z and the Smith table are cached per
+  distribution and split at the four-leaf factor (:class:`_LeafSplit`), so a fit
+  that moves diffuse, specular and eta reuses them and one that moves a, b, c
+  pays a matrix-vector product; and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
   cos theta_d = |wi + wo| / 2 (symmetric, so reciprocal bit for bit), the
   denominator floored at DEN_FLOOR (pairs within ~1e-5 degrees of the horizon)
   so f stays finite. With rho_d + rho_s <= 1 its directional albedo is <= 1.
@@ -107,7 +114,7 @@ N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of t
 BLEND_FRACTION = 0.99  # the mirror blend ends at this fraction of the first node
 GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
 MASKING = ("smith", "v-cavity")  # kes-microfacet's masking choices
-DEFAULT_MASKING = "v-cavity"  # until the fitter reuses the Smith table (formats/model.md)
+DEFAULT_MASKING = "v-cavity"  # until seed mode's specular-plane factor follows D's own G (formats/model.md)
 MASK_NT = 46  # Smith table: the direction's cos(theta) at 1, 44/45, ..., 0 (dense toward grazing)
 MASK_NP = 24  # ... times phi at 0, 7.5, ..., 172.5 degrees (D is pi-periodic), plus a wrap column
 LOBE_PSI_SAMPLES = 1440  # psi samples per half turn measuring the lobe's width (0.125 degree)
@@ -400,7 +407,9 @@ def _normalisation(key: tuple) -> float:
     split, mass, plain = _z_split(key[: len(SHAPE_PARAMS)])
     if cv.a == 0.0:
         return 2.0 * plain
-    return float(2.0 * (plain + cv.a * (split.g(cv) @ (mass @ split.sin4 ** cv.c))))  # psi over [0, pi): x2
+    # einsum, not BLAS (whose threads contend with the OpenCL device's during a fit: losses.py)
+    leaf = np.einsum("t,tp,p->", split.g(cv), mass, split.sin4 ** cv.c)
+    return float(2.0 * (plain + cv.a * leaf))  # psi over [0, pi): x2 by the period
 
 
 def normalisation(params: dict) -> float:
@@ -418,32 +427,40 @@ def _mask_directions() -> np.ndarray:
 @lru_cache(maxsize=2)  # ~70 MB each for a 126 x 960 rule
 def _backfacing_split(shape_key: tuple) -> tuple:
     """The Smith table's sums over the rule (full turn of psi) without the leaf factor:
-    B0(w) = sum over m of max(-w.m, 0) rho0(m) dm, and R[theta, w, j], the same sum over one
-    theta_h row and the psi points where |sin 4 psi| takes its j-th value (the rule repeats
-    itself in every octant, mirrored, so there are few), which the leaf factor weights by
-    g(theta) a |sin 4 psi_j|^c."""
+    B0(w) = sum over m of max(-w.m, 0) rho0(m) dm, and per theta_h row the same sum over the
+    psi points where |sin 4 psi| takes its j-th value (the rule repeats itself in every octant,
+    mirrored, so there are few), which the leaf factor weights by g(theta) a |sin 4 psi_j|^c.
+    A facet at theta_h faces away from w only if cos theta_w < sin theta_h, so each row's sums
+    start at the first table row it reaches; rows are grouped by that start (ends of blocks)."""
     split = _LeafSplit(shape_key, 2.0 * math.pi)
     mass = split.plain * split.weight                                       # (theta, psi)
     # points that together hold under 1e-14 of the leafless mass cannot matter (B <= that mass, and
     # the leaf factor is at most 21); rows holding none of it are skipped, most of a narrow lobe's
     mass = np.where(mass > 1e-14 * mass.sum() / mass.size, mass, 0.0)
-    rows = np.nonzero(mass.any(axis=1))[0]
+    st, ct = np.sin(split.theta), np.cos(split.theta)
+    rows = np.nonzero(mass.any(axis=1) & (st > 0.0))[0]
     values, inverse = np.unique(np.round(split.sin4, 12), return_inverse=True)
     order = np.argsort(inverse, kind="stable")
     starts = np.searchsorted(inverse[order], np.arange(values.size))
     sin4 = np.array([split.sin4[inverse == j].mean() for j in range(values.size)])
     w = -_mask_directions()
-    st, ct = np.sin(split.theta), np.cos(split.theta)
     cp, sp, mass = np.cos(split.psi[order]), np.sin(split.psi[order]), mass[:, order]  # by class
-    part = np.empty((rows.size, w.shape[0], values.size))
-    back = np.empty((w.shape[0], cp.size))
-    for k, r in enumerate(rows):
-        m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])          # (3, psi)
-        np.matmul(w, m, out=back)                                                # -w.m
-        np.maximum(back, 0.0, out=back)
-        np.multiply(back, mass[r], out=back)
-        part[k] = np.add.reduceat(back, starts, axis=1)
-    return split, rows, part, part.sum(axis=(0, 2)), sin4
+    first = MASK_NP * np.argmax(np.linspace(1.0, 0.0, MASK_NT)[None, :] < st[rows, None], axis=1)
+    plain = np.zeros(w.shape[0])
+    blocks = []                                          # (rows, first table index, sums)
+    for lo in np.unique(first):
+        group = rows[first == lo]
+        part = np.empty((group.size, w.shape[0] - lo, values.size))
+        back = np.empty((w.shape[0] - lo, cp.size))
+        for k, r in enumerate(group):
+            m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])      # (3, psi)
+            np.matmul(w[lo:], m, out=back)                                       # -w.m
+            np.maximum(back, 0.0, out=back)
+            np.multiply(back, mass[r], out=back)
+            part[k] = np.add.reduceat(back, starts, axis=1)
+        plain[lo:] += part.sum(axis=(0, 2))
+        blocks.append((group, int(lo), part))
+    return split, blocks, plain, sin4
 
 
 @lru_cache(maxsize=256)
@@ -452,11 +469,12 @@ def _backfacing_table(key: tuple) -> np.ndarray:
     # turn of psi (max(-w.m, 0) is not pi-periodic), with D normalised by the cached Z; a fit that
     # moves only a, b and c reuses the leafless sums.
     cv = _curves(key)
-    split, rows, part, plain, sin4 = _backfacing_split(key[: len(SHAPE_PARAMS)])
+    split, blocks, plain, sin4 = _backfacing_split(key[: len(SHAPE_PARAMS)])
     out = plain.copy()
-    if cv.a != 0.0 and rows.size:
-        g = split.g(cv)[rows]
-        out += cv.a * ((g @ part.reshape(rows.size, -1)).reshape(part.shape[1:]) @ sin4 ** cv.c)
+    if cv.a != 0.0:
+        g, h = split.g(cv), sin4 ** cv.c
+        for group, lo, part in blocks:  # einsum, not BLAS: as Z
+            out[lo:] += cv.a * np.einsum("r,rw->w", g[group], np.einsum("rwj,j->rw", part, h))
     out = out.reshape(MASK_NT, MASK_NP) / _normalisation(key)
     out[0] = 0.0  # the normal sees no back-facing facet
     return np.concatenate([out, out[:, :1]], axis=1)  # wrap column: phi = pi is phi = 0
@@ -643,7 +661,8 @@ class KesMicrofacet(_KesBase):
     @classmethod
     def choice_defines(cls, params: dict) -> tuple[str, ...]:
         # the masking not chosen is left out (of a fit's program too: it computed both)
-        smith = params.get("masking", DEFAULT_MASKING) == "smith"
+        masking = params.get("masking", next(p.default for p in cls.choices if p.name == "masking"))
+        smith = masking == "smith"
         return ("KES_NO_VCAVITY" if smith else "KES_NO_SMITH",)
 
     @property

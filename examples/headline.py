@@ -90,7 +90,7 @@ def fabric_rows(kescl: str, fabric: str, work: Path, loss: str = "log") -> list[
             score = json.loads(run([kescl, "score", out, "heldout.capture", "--json"], work))
             fit = json.loads((work / out).read_text())["provenance"]["fit"]
             rows.append({"fabric": fabric, "model": model, "training": label, "samples": fit["samples"],
-                         "mode": fit["mode"], "loss": fit["loss"]["name"], "choices": fit.get("choices"),
+                         "mode": fit["mode"], "loss": fit["loss"]["name"],
                          "fit_s": fit["wall_s"], "evaluations": fit["evaluations"],
                          "held": sorted(fit["held"]), "heldout_samples": score["samples"],
                          **{k: score[k] for k in ("median_rel_err", "p90_rel_err", "rms_decades", "floor",

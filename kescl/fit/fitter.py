@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -83,25 +82,6 @@ def _held_by_data(cls, samples, free: list[str]) -> dict:
     return held
 
 
-def _choices_to_try(cls, samples, init: Model | None) -> tuple[dict, dict]:
-    """The model's choices (e.g. masking) the fit tries, each value in turn, and those held with why.
-
-    A choice changes the lobe's theta_d dependence (masking, like Fresnel, is a function of the
-    angles to the half vector), so it is tried where the Fresnel index is fitted: where the
-    samples' theta_d spreads. On the specular plane alone (theta_d = 45 for every sample) the
-    start's value holds, and the provenance says so.
-    """
-    if not cls.choices:
-        return {}, {}
-    span = float(np.ptp(sample_angles(samples.wi, samples.wo)["theta_d"]))
-    if span >= FRESNEL_MIN_THETA_D_SPAN_DEG:
-        return {c.name: c.choices for c in cls.choices}, {}
-    start = init.params if init is not None else {c.name: c.default for c in cls.choices}
-    return {}, {c.name: (f"'{start[c.name]}' (the samples' theta_d span less than "
-                         f"{FRESNEL_MIN_THETA_D_SPAN_DEG:g} degrees cannot tell the choices apart)")
-                for c in cls.choices}
-
-
 def _top_diffuse(cls, seed: SpecularSeed) -> float:
     """The largest channel-mean diffuse the specular plane allows, within the schema and the budget."""
     top = min(seed.max_diffuse(), {p.name: p for p in cls.schema}[cls.diffuse_param].hi)
@@ -152,8 +132,6 @@ class FitProblem:
     optimizer: free_mode.Optimizer
     seed_report: dict | None
     seed: SpecularSeed | None = None     # seed mode: the curves follow the fitted diffuse
-    choose: dict | None = None           # choice name -> the values the fit tries (lowest loss kept)
-    choices_held: dict | None = None     # choice name -> the value that holds and why
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
@@ -221,9 +199,8 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
     if 3 * samples.n <= coords:
         raise KesclError(f"{samples.n} sample(s) cannot determine {coords} free coordinates of "
                          f"'{model_name}'; give more samples or --fix some parameters.")
-    choose, choices_held = _choices_to_try(cls, samples, init)
     return FitProblem(cls, mode, samples, params, free_names, held, fix, per_channel, loss, loss_fn, opt,
-                      seed_report, seed, choose, choices_held)
+                      seed_report, seed)
 
 
 def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) -> dict:
@@ -263,21 +240,12 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     t0 = time.perf_counter() if t0 is None else t0
     p = problem
     bar = progress_bar(None, desc=f"fit {p.cls.name}", unit="eval", enabled=progress)
-    names = list(p.choose or {})
-    tried, best = [], None
     try:
-        for values in itertools.product(*(p.choose[n] for n in names)):
-            start = {**p.params, **dict(zip(names, values))}
-            run = _optimise_rounds(p, start, seed, bar, max_time, t0)
-            tried.append((dict(zip(names, values)), run))
-            if best is None or run["result"]["loss"] < best["result"]["loss"]:
-                best = run
+        run = _optimise_rounds(p, p.params, seed, bar, max_time, t0)
     finally:
         bar.close()
-    result, rounds, built_at = best["result"], best["rounds"], best["built_at"]
-    evaluations = sum(r["evaluations"] for _, r in tried)
-    refused = sum(r["refused"] for _, r in tried)
-    stages = [{**st, **choice} for choice, r in tried for st in r["stages"]]
+    result, rounds, built_at = run["result"], run["rounds"], run["built_at"]
+    evaluations, refused, stages = run["evaluations"], run["refused"], run["stages"]
     result = {**result, "evaluations": evaluations, "refused": refused, "stages": stages}
     model = _checked_model(p.cls, result["params"])
     wall = time.perf_counter() - t0
@@ -303,13 +271,11 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         "rgb": "per channel" if p.per_channel else "achromatic",
         "free": result["free"],
         "fixed": sorted(p.fix),
-        "held": {**p.held, **(p.choices_held or {})},
+        "held": p.held,
         "stages": result["stages"],
         "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err",
                                         "rms_decades", "floor", "per_orientation", "per_incidence")},
     }
-    if len(tried) > 1:     # the choices tried, each with its loss (the lowest kept)
-        fit["choices"] = [{**choice, "loss": r["result"]["loss"]} for choice, r in tried]
     if result["note"]:
         fit["note"] = result["note"]
     if p.seed is not None:   # the curves as written: built at the diffuse of the last round's start

@@ -169,15 +169,46 @@ def test_seed_curves_leave_the_diffuse_out_noise_free():
 
 def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_percent_noise():
     """1 % noise on both captures. The estimate is noise-limited, not biased: over noise seeds 10..17
-    (fit seeds 0..7) a and c stayed within 0.6 % and b had a spread of 0.75 % (one draw of eight at
-    -1.3 %), as without any diffuse on the same draws (b 0.889 and 0.911 at the extremes, spread
-    0.7 %); this is draw 13/23 (fit seed 3). At draw 10/20 (with the curves then rebuilt inside each
-    evaluation) the loss at the fit, 5.394e-6, was below the loss at the true parameters, 5.518e-6:
-    the optimum itself lies there."""
+    (fit seeds 0..7) a stayed within 0.6 %, c within 0.5 %, b came out -1.39, -0.29, +0.16, +0.08,
+    +1.01, -0.93, -0.81, +0.72 % (two draws of eight outside 1 %), as without any diffuse on the same
+    draws (b 0.889 and 0.911 at the extremes); this is draw 13/23 (fit seed 3). The spread is the
+    specular plane's noise, which seed mode takes into the curves as measured (the next two tests:
+    a noise-free plane gives a, b, c within 0.5 %, four repeats of it within 1 %). At draw 10/20 the
+    loss at the fit, 5.394e-6, was below the loss at the true parameters, 5.518e-6: the optimum
+    itself lies there."""
     truth = _leaf_truth(COLOURED)
     spec = model_capture(truth, SPECULAR_POSES, noise=0.01, seed=13)
     full = model_capture(truth, FULL_REDUCED_POSES, noise=0.01, seed=23)
     model, prov = fit_model([spec, full], "kes", seed=3, progress=False)
+    for key in LEAF:
+        assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
+    np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=0.02)
+
+
+@pytest.mark.parametrize("draw", [10, 14])
+def test_the_four_leaf_spread_at_1_percent_noise_is_the_specular_planes(draw):
+    """The same fit with the specular plane noise-free and 1 % noise on the full capture alone: a, b, c
+    within 0.5 %. Draws 10 and 14 are the two of eight where b strays most with both captures noisy
+    (-1.4 % and +1.0 %): seed mode takes the curves as measured, and b follows their noise (with the
+    full capture noise-free instead, b came out -1.3 % and +1.0 %)."""
+    truth = _leaf_truth(COLOURED)
+    spec = model_capture(truth, SPECULAR_POSES)
+    full = model_capture(truth, FULL_REDUCED_POSES, noise=0.01, seed=draw + 10)
+    model, _ = fit_model([spec, full], "kes", seed=draw - 10, progress=False)
+    for key in LEAF:
+        assert model.params[key] == pytest.approx(truth.params[key], rel=0.005), key
+    np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=0.01)
+
+
+@pytest.mark.parametrize("draw", [10, 14, 15, 16])
+def test_four_leaf_within_1_percent_at_1_percent_noise_with_the_plane_measured_four_times(draw):
+    """The four draws of eight where b strays most from one specular capture (-1.4 %, +1.0 %, -0.9 %,
+    -0.8 %): with the plane measured four times (Step 1 averages repeats, halving the curves' noise)
+    a, b, c come within 1 % (over all eight draws within 0.55 %)."""
+    truth = _leaf_truth(COLOURED)
+    specs = [model_capture(truth, SPECULAR_POSES, noise=0.01, seed=draw + 100 * r) for r in range(4)]
+    full = model_capture(truth, FULL_REDUCED_POSES, noise=0.01, seed=draw + 10)
+    model, _ = fit_model([*specs, full], "kes", seed=draw - 10, progress=False)
     for key in LEAF:
         assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
     np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=0.02)
@@ -217,3 +248,4 @@ def test_isotropic_capture_fits_a_four_leaf_amplitude_within_noise_of_zero(dir_p
     without = model.with_params(correction_a=0.0).reference(wi, wo)[:, 0]
     amplitude = float(np.max(np.abs(with_leaf / without - 1.0)))
     assert amplitude < 0.03, (model.params["correction_a"], model.params["correction_b"], amplitude)
+

@@ -46,6 +46,14 @@ from kescl.geometry import nearest_orientation, sample_angles  # noqa: F401  (re
 ORIENTATIONS_DEG = (0, 45, 90, 135)   # the seed's four measured orientations (Step 1)
 CURVE_LABELS = tuple(f"rho_{p}" for p in ORIENTATIONS_DEG)  # curve names without a model
 SUBTRACT_KEEP = 1e-3        # a node keeps at least this share of its reading when the diffuse comes out
+# Seed mode's alternation starts where the dimmest node keeps this share of its reading (the lobe's
+# tail is never all diffuse). The model interpolates in 1/rho, so a node emptied to 1e-3 took the
+# tail out over a whole node spacing. kes-microfacet's held-out RMS decades from specular /
+# specular-plus (logrel loss) with a start at 1e-3, 0.1, 0.3: satin 0.380/0.386, 0.261/0.230,
+# 0.220/0.218; twill 0.299/0.340, 0.239/0.241, 0.227/0.227; dyed 0.217/0.191, 0.213/0.183,
+# 0.237/0.241; acetate 0.165/0.167, 0.105/0.105, 0.121/0.117; plain 0.081/0.081, 0.077/0.082,
+# 0.097/0.341.
+TOP_KEEP = 0.1
 
 ORIENTATION_TOL_DEG = 3.0   # |psi - label| for a specular-plane sample to count at that orientation
 NODE_DECIMALS = 3           # theta_h (degrees) rounded to this many decimals groups samples into nodes
@@ -183,9 +191,9 @@ class SpecularSeed:
         return out
 
     def max_diffuse(self) -> float:
-        """The largest channel-mean diffuse the specular plane allows: every node keeps SUBTRACT_KEEP."""
+        """The largest channel-mean diffuse the seed starts from: every node keeps TOP_KEEP of its reading."""
         ratio = min(float(np.min(a / b)) for _, a, b, _ in self.per.values())
-        return max(math.pi * (1.0 - SUBTRACT_KEEP) * ratio, 0.0)
+        return max(math.pi * (1.0 - TOP_KEEP) * ratio, 0.0)
 
     def curves(self, diffuse: float = 0.0) -> dict:
         """The curves (float64 arrays) and the theta_h step as model params, for a channel-mean diffuse."""

@@ -30,7 +30,8 @@ def test_demo_writes_every_output(tmp_path):
     np.testing.assert_allclose(exr.rgb, merl.rgb.astype(np.float32), rtol=0, atol=0)
     aniso = read_aniso(out / "satin-kes.bsdf")
     assert aniso.rgb.shape[:4] == (18, 36, 18, 36)
-    assert sum(f.stat().st_size for f in out.rglob("*")) < 50e6       # the README's size
+    # the README's 53 MB (the EXR table compresses less since the fit keeps the diffuse: 3.0 -> 7.9 MB)
+    assert sum(f.stat().st_size for f in out.rglob("*")) < 55e6
     from pxr import Usd, UsdShade
     stage = Usd.Stage.Open(str(out / "satin.usda"))
     assert stage.GetDefaultPrim() and any(UsdShade.Material(p) for p in stage.Traverse())

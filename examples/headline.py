@@ -2,7 +2,7 @@
 samples, on the 200-pose specular-plus plan and on a full capture, each scored on a held-out full
 capture of the same fabric.
 
-    python examples/headline.py WORKDIR                      # every virtual fabric (~4 min each, 2 cores)
+    python examples/headline.py WORKDIR                      # every virtual fabric (~1 min each, 2 cores)
     python examples/headline.py WORKDIR --fabrics satin,dyed
     python examples/headline.py WORKDIR --loss logrel        # every fit with that loss (default: log)
 

@@ -223,12 +223,12 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) 
                 or (max_time is not None and time.perf_counter() - t0 > max_time)):
             break                                   # the result's curves are those built at built_at
         next_at = _next_diffuse(rounds, _top_diffuse(p.cls, p.seed))
-        if next_at is None:
+        rest = [n for n in p.free if n != p.cls.diffuse_param]
+        if next_at is None and rest:
             # the fit wants more diffuse than the curves give up: hold its colour at the curves'
             # channel mean and refit the rest, so the plane is not counted twice (diffuse + curves)
             d = np.asarray(result["params"][p.cls.diffuse_param], dtype=np.float64)
             held = {**result["params"], p.cls.diffuse_param: (d * (built_at / max(fitted, 1e-300))).tolist()}
-            rest = [n for n in p.free if n != p.cls.diffuse_param]
             result = free_mode.optimise(p.cls, held, rest, p.samples, p.loss,
                                         free_mode.Optimizer(None, opt.local_alg, 1), seed=seed,
                                         rgb_per_channel=p.per_channel, max_time=max_time,
@@ -238,6 +238,8 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) 
             stages += [{**st, "round": r + 1, "diffuse_held": True} for st in result["stages"]]
             rounds.append({"curves_built_at_diffuse": built_at, "fitted_diffuse": built_at,
                            "loss": result["loss"], "diffuse_held": True})
+            break
+        if next_at is None:                          # nothing else is free: the fit stands as it is
             break
         built_at = next_at
         params = {**result["params"], **p.seed.curves(built_at)}

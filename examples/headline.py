@@ -2,7 +2,7 @@
 samples, on the 200-pose specular-plus plan and on a full capture, each scored on a held-out full
 capture of the same fabric.
 
-    python examples/headline.py WORKDIR                      # every virtual fabric (~4 min each, 2 cores)
+    python examples/headline.py WORKDIR                      # every virtual fabric (~1 min each, 2 cores)
     python examples/headline.py WORKDIR --fabrics satin,dyed
     python examples/headline.py WORKDIR --loss logrel        # every fit with that loss (default: log)
 
@@ -90,7 +90,7 @@ def fabric_rows(kescl: str, fabric: str, work: Path, loss: str = "log") -> list[
             score = json.loads(run([kescl, "score", out, "heldout.capture", "--json"], work))
             fit = json.loads((work / out).read_text())["provenance"]["fit"]
             rows.append({"fabric": fabric, "model": model, "training": label, "samples": fit["samples"],
-                         "mode": fit["mode"], "loss": fit["loss"]["name"], "choices": fit.get("choices"),
+                         "mode": fit["mode"], "loss": fit["loss"]["name"],
                          "fit_s": fit["wall_s"], "evaluations": fit["evaluations"],
                          "held": sorted(fit["held"]), "heldout_samples": score["samples"],
                          **{k: score[k] for k in ("median_rel_err", "p90_rel_err", "rms_decades", "floor",

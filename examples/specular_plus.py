@@ -137,7 +137,9 @@ def design(extra: int = EXTRA) -> tuple[np.ndarray, dict]:
         s = np.einsum("ncp,pq,ndq->ncd", j_cand, inv, j_cand)
         gain = np.linalg.slogdet(np.eye(3)[None] + s)[1]
         gain[taken] = -np.inf
-        k = int(np.argmax(gain))
+        # Mirror-image poses tie; the first of them within rounding of the best, so the plan
+        # does not hang on the last bits of the model's quadrature.
+        k = int(np.flatnonzero(gain >= gain.max() - 1e-9 * max(1.0, abs(gain.max())))[0])
         taken[k] = True
         chosen.append(k)
         reg = reg + j_cand[k].T @ j_cand[k]

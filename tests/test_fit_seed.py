@@ -128,14 +128,20 @@ def test_smoothing_reduces_noise_on_smooth_lobes():
     assert err(smooth) < 0.8 * err(raw)
 
 
-def test_microfacet_seed_fit_reproduces_its_own_specular_plane():
+@pytest.mark.parametrize("masking", ["v-cavity", "smith"])
+def test_microfacet_seed_fit_reproduces_its_own_specular_plane(masking):
     """Data from a dark kes-microfacet model: seed curves + fitted scale give back the measurements.
 
-    (A bright diffuse floor read as microfacets can exceed the energy bound; see kescl.fit.seed.)"""
-    truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=[0.02, 0.017, 0.015])
+    Smith's factor follows the curves (a fixed point): with the flat curves' factor alone the
+    relative error was 0.136, now 5.7e-5. (A bright diffuse floor read as microfacets can exceed
+    the energy bound; see kescl.fit.seed.)"""
+    truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=[0.02, 0.017, 0.015],
+                          masking=masking)
     cap = model_capture(truth, SPECULAR_POSES)
     # One local start keeps it short.
-    model, prov = fit_model([cap], "kes-microfacet", optimizer="LN_BOBYQA", starts=1, progress=False)
+    model, prov = fit_model([cap], "kes-microfacet", optimizer="LN_BOBYQA", starts=1, progress=False,
+                            fix={"masking": masking})
+    assert model.params["masking"] == masking
     assert set(prov["fit"]["held"]) == {"eta", "correction_a", "correction_b", "correction_c"}
     assert prov["fit"]["error"]["rel_err"] < 0.02
     total = np.asarray(model.params["diffuse"]) + np.asarray(model.params["specular"])
@@ -183,6 +189,20 @@ def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_perce
     for key in LEAF:
         assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
     np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=0.02)
+
+
+def test_smith_seed_recovers_the_four_leaf_correction_noise_free():
+    """A Smith-masked kes-microfacet truth with a = 4, b = 0.9, c = 50 and a dark diffuse, noise-free:
+    the seed's factor follows the curves and the four-leaf shape of each round, so a, b, c come
+    within 1 % (measured 3.991, 0.8977, 49.76; the same truth and fit with V-cavity 4.016, 0.9063,
+    50.54)."""
+    truth = _common_node0(example_model("kes-microfacet"), diffuse=[0.02, 0.017, 0.015], correction_a=4.0,
+                          correction_b=0.9, correction_c=50.0, masking="smith")
+    spec, full = model_capture(truth, SPECULAR_POSES), model_capture(truth, FULL_REDUCED_POSES)
+    model, prov = fit_model([spec, full], "kes-microfacet", progress=False, fix={"masking": "smith"})
+    for key in LEAF:
+        assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
+    assert prov["fit"]["error"]["rel_err"] < 0.02
 
 
 @pytest.mark.parametrize("draw", [10, 14])

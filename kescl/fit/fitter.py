@@ -107,7 +107,7 @@ def _start_params(cls, init: Model | None, fix: dict) -> dict:
             raise KesclError(f"--init holds a '{init.name}' model, not '{cls.name}'; start from a model "
                              f"file of the model being fitted.")
         params.update(init.to_dict()["params"])
-    unknown = sorted(set(fix) - set(params))
+    unknown = sorted(set(fix) - set(params) - {c.name for c in cls.choices})  # a choice can be fixed
     if unknown:
         raise KesclError(f"--fix names unknown parameter(s) {', '.join(unknown)} of model '{cls.name}'; "
                          f"known: {', '.join(sorted(params))}.")
@@ -162,7 +162,8 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
     curve_names = tuple(cls.seed_curves)
     if seeded and (mode == "seed" or params[curve_names[0]] is None):
         try:
-            seed = SpecularSeed(samples, cls, smooth)
+            seed = SpecularSeed(samples, cls, smooth, {c.name: params[c.name] for c in cls.choices
+                                                       if c.name in params})
         except KesclError as exc:
             if mode == "seed":
                 raise
@@ -172,7 +173,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
         if alternate and init is None:                  # from the top (see SEED_DIFFUSE_ROUNDS)
             _start_at_top_diffuse(cls, params, seed, fix)
         diffuse0 = float(np.mean(params[cls.diffuse_param])) if cls.diffuse_param else 0.0
-        params.update(seed.curves(diffuse0))
+        params.update(seed.curves(diffuse0, params))
         seed_report = seed.report(diffuse0)
         if not alternate:
             seed = None                                 # curves stay as built (free mode, or a fixed diffuse)
@@ -242,7 +243,7 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) 
         if next_at is None:                          # nothing else is free: the fit stands as it is
             break
         built_at = next_at
-        params = {**result["params"], **p.seed.curves(built_at)}
+        params = {**result["params"], **p.seed.curves(built_at, result["params"])}
         opt = free_mode.Optimizer(None, opt.local_alg, 1)   # the basin is found: polish from there
     return {"result": result, "rounds": rounds, "built_at": built_at, "evaluations": evaluations,
             "refused": refused, "stages": stages}

@@ -16,7 +16,10 @@ values, so the geometry is never written twice): s = 1 at ideal poses for the
 paper form, whose curves are then the measured specular BRDF; for a form with
 a normalised distribution (``curves_normalised``) s = F G / (4 pi cos theta_i
 cos theta_o), and the curves are rescaled to the measured peak (only their
-shape matters). The diffuse comes out jointly with the fit: the curves are a
+shape matters). Where G follows the distribution (Smith masking), the flat
+curves' factor is only the start: the factor is recomputed with the curves it
+gave (s = f / rho, the form at unit specular) until the curves move by less
+than FACTOR_TOL (a fixed point; V-cavity's factor does not depend on them). The diffuse comes out jointly with the fit: the curves are a
 function of rho_d (:meth:`SpecularSeed.curves`), and the fitter alternates
 fit and rebuild until the fitted rho_d and the one the curves were built at
 agree (kescl.fit.fitter.SEED_DIFFUSE_ROUNDS), so the distribution does not
@@ -56,6 +59,10 @@ SUBTRACT_KEEP = 1e-3        # a node keeps at least this share of its reading wh
 TOP_KEEP = 0.1
 
 ORIENTATION_TOL_DEG = 3.0   # |psi - label| for a specular-plane sample to count at that orientation
+# Where the factor follows the curves (Smith), curves <-> factor rounds until the curves move by
+# less than FACTOR_TOL relative; each round costs one Smith table (kescl.models.kes caches).
+FACTOR_ROUNDS = 8
+FACTOR_TOL = 1e-6
 NODE_DECIMALS = 3           # theta_h (degrees) rounded to this many decimals groups samples into nodes
 CURVE_FLOOR = 1e-8          # a curve value's lower bound when no model says otherwise
 
@@ -79,10 +86,11 @@ def orientation_of(capture) -> np.ndarray:
     return sample_angles(*_directions(capture))["psi"]
 
 
-def _unit_curve_model(cls):
+def _unit_curve_model(cls, choices=None):
     """The form with flat unit curves and its seed_neutral values (its specular-plane factor s)."""
     flat = [1.0] * 7                       # nodes 0..90 degrees: no tail rule, no poles
-    params = {cls.curve_step_param: 15.0, **{n: flat for n in cls.seed_curves}, **cls.seed_neutral}
+    params = {cls.curve_step_param: 15.0, **{n: flat for n in cls.seed_curves}, **cls.seed_neutral,
+              **(choices or {})}
     return cls(params, source="seed mode")
 
 
@@ -112,7 +120,7 @@ class SpecularSeed:
     as they are (s = 1, the labels rho_0 ... rho_135).
     """
 
-    def __init__(self, data, model_cls=None, smooth: int = 0):
+    def __init__(self, data, model_cls=None, smooth: int = 0, choices: dict | None = None):
         from kescl.cl.evaluate import evaluate
 
         samples = _as_samples(data)
@@ -133,12 +141,16 @@ class SpecularSeed:
         step_p = schema.get(self.step_name)
         step_range = (step_p.lo, step_p.hi) if step_p else (0.1, 15.0)
         self.normalised = bool(model_cls is not None and model_cls.curves_normalised)
+        self.cls, self.choices = model_cls, dict(choices or {})
+        self.follows = bool(model_cls is not None and model_cls.seed_factor_follows_curves(self.choices))
+        self._wi, self._wo = samples.wi[use], samples.wo[use]
         if model_cls is not None and model_cls.seed_neutral:
-            s = evaluate(_unit_curve_model(model_cls), samples.wi[use], samples.wo[use]).mean(axis=1)
+            s = evaluate(_unit_curve_model(model_cls, self.choices), self._wi, self._wo).mean(axis=1)
         else:
             s = np.ones(int(use.sum()))
         s = np.maximum(s, 1e-300)
         v = samples.value[use].mean(axis=1)
+        self._v = v
         theta = np.round(ang["theta_h"][use], NODE_DECIMALS)
         lab = label[use]
 
@@ -149,7 +161,7 @@ class SpecularSeed:
                              f"vector at that azimuth from the weft, mod 180); seed mode needs all four of "
                              f"0, 45, 90 and 135 degrees.")
         # Per node: A = mean(v / s), B = mean(1 / s), so the curve value at diffuse d is A - B d / pi.
-        self.per = {}
+        self.per, self._groups, self._warm = {}, {}, None
         for psi, name in zip(ORIENTATIONS_DEG, self.names):
             at = lab == psi
             nodes = np.unique(theta[at])
@@ -159,9 +171,8 @@ class SpecularSeed:
             # theta_h = 0 is one pose family for every orientation (h = normal, psi undefined):
             # its node pools them all, so the curves agree there and the model is isotropic at 0.
             groups = [(theta == 0.0) if t == 0.0 else at & (theta == t) for t in nodes]
-            a = np.array([np.mean(v[g] / s[g]) for g in groups])
-            b = np.array([np.mean(1.0 / s[g]) for g in groups])
-            self.per[name] = (nodes, a, b, int(at.sum()))
+            self._groups[name] = groups
+            self.per[name] = (nodes, *self._node_sums(groups, s), int(at.sum()))
         self.dark = int(np.sum(v <= 0.0))
         self.peak = max(float(v.max()), self.lo)
 
@@ -182,10 +193,14 @@ class SpecularSeed:
                                                           for g in self.grid))
                         for name, (nodes, *_rest) in self.per.items()}
 
-    def node_values(self, diffuse: float = 0.0) -> dict:
+    def _node_sums(self, groups, s):
+        return (np.array([np.mean(self._v[g] / s[g]) for g in groups]),
+                np.array([np.mean(1.0 / s[g]) for g in groups]))
+
+    def node_values(self, diffuse: float = 0.0, per: dict | None = None) -> dict:
         """Per curve: the measured nodes' values with the channel-mean diffuse ``diffuse`` taken out."""
         out = {}
-        for name, (nodes, a, b, _) in self.per.items():
+        for name, (nodes, a, b, _) in (per or self.per).items():
             rho = np.maximum(a - b * (diffuse / math.pi), SUBTRACT_KEEP * a)
             out[name] = (nodes, np.maximum(rho, self.lo))
         return out
@@ -195,10 +210,43 @@ class SpecularSeed:
         ratio = min(float(np.min(a / b)) for _, a, b, _ in self.per.values())
         return max(math.pi * (1.0 - TOP_KEEP) * ratio, 0.0)
 
-    def curves(self, diffuse: float = 0.0) -> dict:
-        """The curves (float64 arrays) and the theta_h step as model params, for a channel-mean diffuse."""
+    def curves(self, diffuse: float = 0.0, shape: dict | None = None) -> dict:
+        """The curves (float64 arrays) and the theta_h step as model params, for a channel-mean diffuse.
+
+        Where the factor follows the curves (Smith masking: G from D), curves and factor are
+        iterated to a fixed point; ``shape`` gives the rest of the distribution (four-leaf, pole
+        cap, tail: B integrates over all of D), from the fit so far.
+        """
+        if not self.follows:
+            return self._curves(diffuse, self.per)
+        params = self._curves(diffuse, self._warm or self.per)  # from the last fixed point's factor
+        for _ in range(FACTOR_ROUNDS):
+            per = self._per_for(params, shape or {})
+            new = self._curves(diffuse, per)
+            change = max(float(np.max(np.abs(new[n] / params[n] - 1.0))) for n in self.names)
+            params, self._warm = new, per
+            if change < FACTOR_TOL:
+                break
+        return params
+
+    def _per_for(self, curves: dict, shape: dict) -> dict:
+        """The per-node sums with the factor of the distribution ``curves`` (and ``shape``) define."""
+        from kescl.cl.evaluate import evaluate
+        from kescl.models.base import half_vector
+
+        known = {p.name for p in self.cls.schema}
+        neutral = {k: v for k, v in self.cls.seed_neutral.items() if k not in self.cls.leaf_params}
+        params = {**{k: v for k, v in shape.items() if k in known}, **curves, **neutral, **self.choices}
+        model = self.cls(params, source="seed mode's factor")
+        # s = f / rho at the pose: rho's scale cancels (D = rho / Z), as it does in the flat factor
+        s = evaluate(model, self._wi, self._wo).mean(axis=1) / model._rho(half_vector(self._wi, self._wo))
+        s = np.maximum(s, 1e-300)
+        return {name: (nodes, *self._node_sums(self._groups[name], s), count)
+                for name, (nodes, _a, _b, count) in self.per.items()}
+
+    def _curves(self, diffuse: float, per: dict) -> dict:
         params = {self.step_name: self.step}
-        for name, (nodes, values) in self.node_values(diffuse).items():
+        for name, (nodes, values) in self.node_values(diffuse, per).items():
             if self.on_grid[name]:
                 curve = values
             else:

@@ -159,6 +159,11 @@ class Model:
     curves_normalised: ClassVar[bool] = False         # a normalised distribution: only their shape matters
     seed_neutral: ClassVar[dict] = {}                 # values giving the form's specular-plane factor
 
+    @classmethod
+    def seed_factor_follows_curves(cls, params: dict) -> bool:
+        """Whether the specular-plane factor depends on the curves themselves (masking from D)."""
+        return False
+
     # Symmetries every woven-fabric model here has; table writers rely on them to
     # skip work, and a model that lacks one must override it.
     reciprocal: ClassVar[bool] = True            # f(wi, wo) = f(wo, wi)

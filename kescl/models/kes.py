@@ -659,6 +659,11 @@ class KesMicrofacet(_KesBase):
         return backfacing_area(self.params) if self.smith else np.zeros((MASK_NT, MASK_NP + 1))
 
     @classmethod
+    def seed_factor_follows_curves(cls, params: dict) -> bool:
+        # Smith's G follows D; V-cavity's is the geometry's alone
+        return params.get("masking", DEFAULT_MASKING) == "smith"
+
+    @classmethod
     def choice_defines(cls, params: dict) -> tuple[str, ...]:
         # the masking not chosen is left out (of a fit's program too: it computed both)
         masking = params.get("masking", next(p.default for p in cls.choices if p.name == "masking"))

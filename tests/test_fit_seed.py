@@ -11,7 +11,7 @@ from kescl.capture.file import import_csv
 from kescl.errors import KesclError
 from kescl.fit import fit_model
 from kescl.fit.seed import nearest_orientation, orientation_of, seed_curves, specular_curves
-from kescl.models.kes import CURVE_NAMES
+from kescl.models.kes import CURVE_NAMES, DEFAULT_MASKING
 from kescl.presets import example_model
 from test_fit_common import FULL_REDUCED_POSES, SPECULAR_POSES, fabric_capture, model_capture
 
@@ -191,18 +191,36 @@ def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_perce
     np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=0.02)
 
 
-def test_smith_seed_recovers_the_four_leaf_correction_noise_free():
-    """A Smith-masked kes-microfacet truth with a = 4, b = 0.9, c = 50 and a dark diffuse, noise-free:
-    the seed's factor follows the curves and the four-leaf shape of each round, so a, b, c come
-    within 1 % (measured 3.991, 0.8977, 49.76; the same truth and fit with V-cavity 4.016, 0.9063,
-    50.54)."""
+@pytest.mark.parametrize("masking", ["smith", "v-cavity"])
+def test_the_fit_chooses_the_masking_where_theta_d_spreads_and_recovers_the_four_leaf(masking):
+    """A kes-microfacet truth with a = 4, b = 0.9, c = 50 and a dark diffuse, noise-free, specular
+    plus reduced full plan: the fit tries both maskings (each with its own seed factor, Smith's
+    from the curves) and keeps the lower loss. Measured: Smith truth, losses 1.07e-9 (smith) vs
+    2.53e-5, a, b, c = 3.992, 0.8978, 49.76; V-cavity truth, 1.20e-8 (v-cavity) vs 1.54e-5, 4.016,
+    0.9063, 50.54 (unchanged by this fixed point). With the flat curves' factor for Smith the two losses had differed by 0.3 %
+    and a Smith truth came out V-cavity."""
     truth = _common_node0(example_model("kes-microfacet"), diffuse=[0.02, 0.017, 0.015], correction_a=4.0,
-                          correction_b=0.9, correction_c=50.0, masking="smith")
+                          correction_b=0.9, correction_c=50.0, masking=masking)
     spec, full = model_capture(truth, SPECULAR_POSES), model_capture(truth, FULL_REDUCED_POSES)
-    model, prov = fit_model([spec, full], "kes-microfacet", progress=False, fix={"masking": "smith"})
-    for key in LEAF:
-        assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
+    model, prov = fit_model([spec, full], "kes-microfacet", progress=False)
+    assert model.params["masking"] == masking
+    tried = {c["masking"]: c["loss"] for c in prov["fit"]["choices"]}
+    assert set(tried) == {"smith", "v-cavity"} and prov["fit"]["loss"]["value"] == min(tried.values())
+    assert "masking" not in prov["fit"]["held"]
     assert prov["fit"]["error"]["rel_err"] < 0.02
+    if masking == "smith":   # V-cavity's c (50.54) is the seed's as it was before the fixed point
+        for key in LEAF:
+            assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
+
+
+def test_on_the_specular_plane_alone_the_default_masking_holds_and_is_reported():
+    """theta_d = 45 degrees for every sample cannot tell the maskings apart: neither is tried."""
+    truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=[0.02, 0.017, 0.015],
+                          masking="smith")
+    model, prov = fit_model([model_capture(truth, SPECULAR_POSES)], "kes-microfacet", optimizer="LN_BOBYQA",
+                            starts=1, progress=False)
+    assert model.params["masking"] == DEFAULT_MASKING
+    assert "masking" in prov["fit"]["held"] and "choices" not in prov["fit"]
 
 
 @pytest.mark.parametrize("draw", [10, 14])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -82,6 +83,24 @@ def _held_by_data(cls, samples, free: list[str]) -> dict:
     return held
 
 
+def _choices_to_try(cls, samples, fix: dict, start: dict) -> tuple[dict, dict]:
+    """The model's choices (masking) the fit tries, each value in turn, and those held with why.
+
+    A choice changes the lobe's theta_d dependence (masking, like Fresnel, is a function of the
+    angles to the half vector), so it is tried where the Fresnel index is fitted: where the
+    samples' theta_d spreads. On the specular plane alone the start's value holds, and the
+    provenance says so. A fixed choice is neither tried nor held.
+    """
+    open_ = [c for c in cls.choices if c.name not in fix]
+    if not open_:
+        return {}, {}
+    if np.ptp(sample_angles(samples.wi, samples.wo)["theta_d"]) >= FRESNEL_MIN_THETA_D_SPAN_DEG:
+        return {c.name: c.choices for c in open_}, {}
+    return {}, {c.name: (f"'{start.get(c.name, c.default)}' (the samples' theta_d span less than "
+                         f"{FRESNEL_MIN_THETA_D_SPAN_DEG:g} degrees cannot tell the choices apart)")
+                for c in open_}
+
+
 def _top_diffuse(cls, seed: SpecularSeed) -> float:
     """The largest channel-mean diffuse the specular plane allows, within the schema and the budget."""
     top = min(seed.max_diffuse(), {p.name: p for p in cls.schema}[cls.diffuse_param].hi)
@@ -132,6 +151,9 @@ class FitProblem:
     optimizer: free_mode.Optimizer
     seed_report: dict | None
     seed: SpecularSeed | None = None     # seed mode: the curves follow the fitted diffuse
+    choose: dict | None = None           # choice name -> the values the fit tries (lowest loss kept)
+    choices_held: dict | None = None     # choice name -> the value that holds and why
+    curve_seed: SpecularSeed | None = None   # seed mode: what builds the curves, alternating or not
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
@@ -158,7 +180,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
     samples = pool(captures, names)
     params = _start_params(cls, init, fix)
 
-    seed_report = seed = None
+    seed_report = seed = curve_seed = None
     curve_names = tuple(cls.seed_curves)
     if seeded and (mode == "seed" or params[curve_names[0]] is None):
         try:
@@ -175,6 +197,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
         diffuse0 = float(np.mean(params[cls.diffuse_param])) if cls.diffuse_param else 0.0
         params.update(seed.curves(diffuse0, params))
         seed_report = seed.report(diffuse0)
+        curve_seed = seed if mode == "seed" else None
         if not alternate:
             seed = None                                 # curves stay as built (free mode, or a fixed diffuse)
     params = cls(params, source="the fit's starting point").to_dict()["params"]
@@ -200,22 +223,36 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
     if 3 * samples.n <= coords:
         raise KesclError(f"{samples.n} sample(s) cannot determine {coords} free coordinates of "
                          f"'{model_name}'; give more samples or --fix some parameters.")
+    choose, choices_held = _choices_to_try(cls, samples, fix, params)
     return FitProblem(cls, mode, samples, params, free_names, held, fix, per_channel, loss, loss_fn, opt,
-                      seed_report, seed)
+                      seed_report, seed, choose, choices_held, curve_seed)
 
 
-def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) -> dict:
+def _trial_start(p: FitProblem, choice: dict) -> tuple[dict, SpecularSeed | None]:
+    """The start and the alternation's seed for one value of the choices (their own factor)."""
+    start = {**p.params, **choice}
+    cs = p.curve_seed
+    built_for = {c.name: cs.choices.get(c.name, c.default) for c in p.cls.choices} if cs is not None else {}
+    if cs is None or all(built_for[k] == v for k, v in choice.items()):
+        return start, p.seed
+    cs = SpecularSeed(p.samples, p.cls, cs.smooth, {**cs.choices, **choice})
+    start.update(cs.curves(float(np.mean(p.params[p.cls.diffuse_param])), start))
+    return start, (cs if p.seed is not None else None)
+
+
+def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
+                     spec: SpecularSeed | None) -> dict:
     """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one."""
     opt, rounds, evaluations, refused, stages = p.optimizer, [], 0, 0, []
-    built_at = float(np.mean(params[p.cls.diffuse_param])) if p.seed is not None else None
-    for r in range(SEED_DIFFUSE_ROUNDS if p.seed is not None else 1):
+    built_at = float(np.mean(params[p.cls.diffuse_param])) if spec is not None else None
+    for r in range(SEED_DIFFUSE_ROUNDS if spec is not None else 1):
         result = free_mode.optimise(p.cls, params, p.free, p.samples, p.loss, opt, seed=seed,
                                     rgb_per_channel=p.per_channel, max_time=max_time,  # since t0
                                     on_eval=lambda n: bar.update(1), t0=t0)
         evaluations += result["evaluations"]
         refused += result["refused"]
-        stages += [{**st, "round": r + 1} for st in result["stages"]] if p.seed is not None else result["stages"]
-        if p.seed is None:
+        stages += [{**st, "round": r + 1} for st in result["stages"]] if spec is not None else result["stages"]
+        if spec is None:
             break
         fitted = float(np.mean(result["params"][p.cls.diffuse_param]))
         rounds.append({"curves_built_at_diffuse": built_at, "fitted_diffuse": fitted,
@@ -223,7 +260,7 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) 
         if (abs(fitted - built_at) <= SEED_DIFFUSE_TOL or r + 1 == SEED_DIFFUSE_ROUNDS
                 or (max_time is not None and time.perf_counter() - t0 > max_time)):
             break                                   # the result's curves are those built at built_at
-        next_at = _next_diffuse(rounds, _top_diffuse(p.cls, p.seed))
+        next_at = _next_diffuse(rounds, _top_diffuse(p.cls, spec))
         rest = [n for n in p.free if n != p.cls.diffuse_param]
         if next_at is None and rest:
             # the fit wants more diffuse than the curves give up: hold its colour at the curves'
@@ -243,7 +280,7 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0) 
         if next_at is None:                          # nothing else is free: the fit stands as it is
             break
         built_at = next_at
-        params = {**result["params"], **p.seed.curves(built_at, result["params"])}
+        params = {**result["params"], **spec.curves(built_at, result["params"])}
         opt = free_mode.Optimizer(None, opt.local_alg, 1)   # the basin is found: polish from there
     return {"result": result, "rounds": rounds, "built_at": built_at, "evaluations": evaluations,
             "refused": refused, "stages": stages}
@@ -257,12 +294,23 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     t0 = time.perf_counter() if t0 is None else t0
     p = problem
     bar = progress_bar(None, desc=f"fit {p.cls.name}", unit="eval", enabled=progress)
+    names = list(p.choose or {})
+    tried, best = [], None
     try:
-        run = _optimise_rounds(p, p.params, seed, bar, max_time, t0)
+        for values in itertools.product(*(p.choose[n] for n in names)):
+            choice = dict(zip(names, values))
+            start, spec = _trial_start(p, choice)
+            run = _optimise_rounds(p, start, seed, bar, max_time, t0, spec)
+            tried.append((choice, run, spec))
+            if best is None or run["result"]["loss"] < best[1]["result"]["loss"]:
+                best = tried[-1]
     finally:
         bar.close()
+    run, spec = best[1], best[2]
     result, rounds, built_at = run["result"], run["rounds"], run["built_at"]
-    evaluations, refused, stages = run["evaluations"], run["refused"], run["stages"]
+    evaluations = sum(r["evaluations"] for _, r, _ in tried)
+    refused = sum(r["refused"] for _, r, _ in tried)
+    stages = [{**st, **choice} for choice, r, _ in tried for st in r["stages"]]
     result = {**result, "evaluations": evaluations, "refused": refused, "stages": stages}
     model = _checked_model(p.cls, result["params"])
     wall = time.perf_counter() - t0
@@ -288,15 +336,17 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         "rgb": "per channel" if p.per_channel else "achromatic",
         "free": result["free"],
         "fixed": sorted(p.fix),
-        "held": p.held,
+        "held": {**p.held, **(p.choices_held or {})},
         "stages": result["stages"],
         "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err",
                                         "rms_decades", "floor", "per_orientation", "per_incidence")},
     }
+    if len(tried) > 1:     # the choices tried, each with its loss (the lowest kept)
+        fit["choices"] = [{**choice, "loss": r["result"]["loss"]} for choice, r, _ in tried]
     if result["note"]:
         fit["note"] = result["note"]
-    if p.seed is not None:   # the curves as written: built at the diffuse of the last round's start
-        fit["seed_curves"] = {**p.seed.report(built_at), "diffuse_rounds": rounds}
+    if spec is not None:   # the curves as written: built at the diffuse of the last round's start
+        fit["seed_curves"] = {**spec.report(built_at), "diffuse_rounds": rounds}
     elif p.seed_report is not None:
         fit["seed_curves"] = p.seed_report
     if hasattr(model, "poles"):

@@ -85,7 +85,7 @@ def test_kernel_matches_reference(name, correction, dir_pairs):
     assert rel_err(k32[ok], ref[ok]) < bound
 
 
-@pytest.mark.parametrize("masking, choices", [("v-cavity", {}), ("v-cavity", {"masking": "v-cavity"}),
+@pytest.mark.parametrize("masking, choices", [("smith", {}), ("v-cavity", {"masking": "v-cavity"}),
                                               ("smith", {"masking": "smith"})])
 def test_a_fits_program_leaves_out_the_masking_not_chosen(masking, choices, dir_pairs):
     """A fit builds its program from its parameters' choices (a choice absent from them is the
@@ -183,10 +183,10 @@ def test_microfacet_albedo_at_most_one(theta_i_deg, phi_i_deg, masking):
 def test_smith_masks_more_than_v_cavity_at_grazing_and_the_same_near_the_normal():
     """At grazing it hides facets that V-cavity leaves lit (the satin's
     maximum albedo 0.48 against 0.61), near normal incidence the two nearly agree."""
-    vcav = example_model("kes-microfacet")
-    assert vcav.params["masking"] == "v-cavity"  # the default (formats/model.md says why)
-    smith = vcav.with_params(masking="smith")
-    assert smith.to_dict()["params"]["masking"] == "smith" and "masking" not in vcav.to_dict()["params"]
+    smith = example_model("kes-microfacet")
+    assert smith.params["masking"] == "smith"  # the default (formats/model.md says why)
+    vcav = smith.with_params(masking="v-cavity")
+    assert vcav.to_dict()["params"]["masking"] == "v-cavity" and "masking" not in smith.to_dict()["params"]
     grazing = geo.sph_to_vec(np.radians(85.0), 0.3)[None, :]
     out = geo.sph_to_vec(np.radians(80.0), 0.3 + np.pi)[None, :]
     assert smith.reference(grazing, out)[0, 0] < 0.9 * vcav.reference(grazing, out)[0, 0]
@@ -207,10 +207,10 @@ def test_masking_is_a_choice_refused_in_one_sentence():
         with pytest.raises(KesclError, match="'masking' of model 'kes-microfacet' must be one of "
                                              "'smith', 'v-cavity', got"):
             type(example_model("kes-microfacet"))({**params, "masking": bad})
-    model = model_from_dict({"model": "kes-microfacet", "params": {**params, "masking": "smith"}})
-    assert model.to_dict()["params"]["masking"] == "smith"
+    model = model_from_dict({"model": "kes-microfacet", "params": {**params, "masking": "v-cavity"}})
+    assert model.to_dict()["params"]["masking"] == "v-cavity"
     from kescl.info import parameter_rows
-    assert ("masking", "smith") == parameter_rows(model)[-1][:2]
+    assert ("masking", "v-cavity") == parameter_rows(model)[-1][:2]
 
 
 def test_microfacet_refuses_energy_gain():

@@ -75,12 +75,12 @@ Forms:
   masking G by the ``masking`` choice: ``smith``, height-correlated
   G = 1 / (1 + Lambda_i + Lambda_o) from D's own projected area, Lambda = B / cos theta
   with B the back-facing projected area (:func:`backfacing_area`, a table read
-  bilinearly); or ``v-cavity``, G = min(1, 2 h_z cos theta_i / (wi.h), 2 h_z cos theta_o /
-  (wo.h)), the default. Smith is the physically consistent one: the masking of the
+  bilinearly), the default; or ``v-cavity``, G = min(1, 2 h_z cos theta_i / (wi.h),
+  2 h_z cos theta_o / (wo.h)). Smith is the physically consistent one: the masking of the
   distribution D itself (G1 = cos theta / projected area of D toward the direction), where
-  V-cavity imposes symmetric V grooves that a measured KES distribution does not have. It
-  is not the default yet because seed mode divides the specular plane by the form at flat
-  unit curves, whose Smith G is not the fabric's (formats/model.md). Z and the Smith table are cached per
+  V-cavity imposes symmetric V grooves that a measured KES distribution does not have. Seed
+  mode's specular-plane factor follows its curves' own Smith G (a fixed point,
+  kescl.fit.seed), which is what made it the default (formats/model.md). Z and the Smith table are cached per
   distribution and split at the four-leaf factor (:class:`_LeafSplit`), so a fit
   that moves diffuse, specular and eta reuses them and one that moves a, b, c
   pays a matrix-vector product; and dielectric Fresnel: f = rho_d / pi + rho_s F D G / (4 cos theta_i cos theta_o),
@@ -114,7 +114,7 @@ N_TABLES = 20  # 4 curves x 4 Bernstein coefficients of ln(1/rho_k), then 4 of t
 BLEND_FRACTION = 0.99  # the mirror blend ends at this fraction of the first node
 GL_POINTS = 6  # Gauss-Legendre points per quadrature segment
 MASKING = ("smith", "v-cavity")  # kes-microfacet's masking choices
-DEFAULT_MASKING = "v-cavity"  # until the plan and rotation count are re-derived for smith (formats/model.md)
+DEFAULT_MASKING = "smith"  # G from D itself; seed mode follows it by a fixed point (formats/model.md)
 MASK_NT = 46  # Smith table: the direction's cos(theta) at 1, 44/45, ..., 0 (dense toward grazing)
 MASK_NP = 24  # ... times phi at 0, 7.5, ..., 172.5 degrees (D is pi-periodic), plus a wrap column
 LOBE_PSI_SAMPLES = 1440  # psi samples per half turn measuring the lobe's width (0.125 degree)

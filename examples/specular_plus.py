@@ -10,12 +10,13 @@ colour (the plane sees it only under the peak), and the four-leaf correction
 (zero at the four measured orientations). The 84 extra poses are chosen by
 greedy D-optimal design on the Jacobian of the fit's residuals:
 
-* model: the example kes-microfacet satin (examples/kes-microfacet-satin.json)
+* model: the example kes-microfacet satin (examples/kes-microfacet-satin.json, Smith masking)
   with the seed's four-leaf correction a = 4, b = 0.9, c = 50;
 * residual: the log loss's T = ln(1 + f cos theta_i), per channel;
 * parameters: eta, diffuse r, g, b, ln specular, correction a, b, c, and a
-  masking mix m (G = (1 - m) G_v-cavity + m G_Smith, the Smith term from the
-  virtual satin's fibre NDF; the column is dT/dm at m = 0);
+  masking mix m (G = (1 - m) G_model + m G_other: from the model's masking,
+  Smith by default, toward its other one, V-cavity; the column is dT/dm at
+  m = 0);
 * the information of a pose set is M = sum J^T J over its poses and channels
   (columns by central differences); each step adds the candidate that most
   raises log det(M + ridge), starting from the 116 specular poses, where M is
@@ -42,7 +43,6 @@ from pathlib import Path
 
 import numpy as np
 
-from kescl.capture.fabric import VirtualFabric
 from kescl.capture.plans import canonical_poses, full_plan, specular_plan
 from kescl.fit.seed import sample_angles
 from kescl.geometry import angles_to_dirs
@@ -83,17 +83,11 @@ def jacobian(model, poses: np.ndarray) -> np.ndarray:
     up, down = model.with_params(specular=spec * math.exp(1e-4)), model.with_params(specular=spec * math.exp(-1e-4))
     cols.append((t(up) - t(down)) / 2e-4)
     cols += [central("correction_a", 1e-3), central("correction_b", 1e-4), central("correction_c", 1e-2)]
-    # Masking: the specular part scaled by G_Smith / G_v-cavity - 1 (the direction toward Smith).
+    # Masking: the direction from the model's masking toward its other one (both from the
+    # model itself: G = (1 - m) G_model + m G_other, dT/dm at m = 0).
+    other = {"smith": "v-cavity", "v-cavity": "smith"}[model.params["masking"]]
     f = model.reference(wi, wo)
-    spec_part = f - model.with_params(specular=[0.0] * 3).reference(wi, wo)
-    fabric = VirtualFabric("satin")
-    g_smith = 1.0 / (1.0 + fabric.smith_lambda(wi) + fabric.smith_lambda(wo))
-    h = wi + wo
-    h /= np.linalg.norm(h, axis=1, keepdims=True)
-    cd = np.sum(wi * h, axis=1)
-    g_v = np.minimum(1.0, 2.0 * h[:, 2] * np.minimum(wi[:, 2], wo[:, 2]) / cd)
-    ratio = (g_smith / np.maximum(g_v, 1e-12) - 1.0)[:, None]
-    cols.append(ci * spec_part * ratio / (1.0 + f * ci))
+    cols.append(ci * (model.with_params(masking=other).reference(wi, wo) - f) / (1.0 + f * ci))
     return np.stack(cols, axis=2)
 
 

@@ -72,7 +72,7 @@ KINLINE rgb_t kescl_brdf(REAL ix, REAL iy, REAL iz, REAL ox, REAL oy, REAL oz,
 }
 '''
 
-EXAMPLE = {"format": "kescl-model", "version": 1, "model": NAME,
+EXAMPLE = {"format": "kescl-model", "version": 2, "model": NAME,
            "params": {"alpha_x": 0.2, "alpha_y": 0.45, "diffuse": [0.3, 0.12, 0.08],
                       "specular": [0.8, 0.8, 0.8]}}
 

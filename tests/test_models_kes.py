@@ -1,6 +1,8 @@
 """The extended-KES model in both forms: exactness at the measured orientations,
 the pole rule, kernel against reference, reciprocity, energy."""
 
+import json
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -195,6 +197,31 @@ def test_smith_masks_more_than_v_cavity_at_grazing_and_the_same_near_the_normal(
                                                                  rel=1e-3)
     # a V-cavity model has no table to compute, and its packed table is all zeros
     assert not vcav.pack()[-len(vcav.backfacing.ravel()):].any()
+
+
+def test_a_version_1_file_that_names_no_masking_still_means_v_cavity(tmp_path):
+    """Version 1 files were written when V-cavity was the default and left it out: they read
+    as they were written; a version 2 file that leaves it out is Smith, and saving names a
+    masking other than the default, so nothing written changes meaning."""
+    from kescl.models import load_model, save_model
+    params = example_model("kes-microfacet").to_dict()["params"]
+    assert "masking" not in params
+    for version, masking in ((1, "v-cavity"), (2, "smith")):
+        path = tmp_path / f"v{version}.json"
+        path.write_text(json.dumps({"format": "kescl-model", "version": version,
+                                    "model": "kes-microfacet", "params": params}))
+        model = load_model(path)
+        assert model.params["masking"] == masking
+        save_model(tmp_path / f"v{version}-saved.json", model)
+        saved = json.loads((tmp_path / f"v{version}-saved.json").read_text())
+        assert saved["version"] == 2 and load_model(tmp_path / f"v{version}-saved.json").params["masking"] == masking
+        assert ("masking" in saved["params"]) == (masking == "v-cavity")
+    explicit = {**params, "masking": "smith"}
+    path.write_text(json.dumps({"version": 1, "model": "kes-microfacet", "params": explicit}))
+    assert load_model(path).params["masking"] == "smith"  # a choice written out is kept
+    path.write_text(json.dumps({"version": 3, "model": "kes-microfacet", "params": params}))
+    with pytest.raises(KesclError, match="version 3 is not supported .*reads versions 1, 2"):
+        load_model(path)
 
 
 def test_masking_is_a_choice_refused_in_one_sentence():

@@ -24,7 +24,8 @@ from kescl.fileio import atomic_write
 from kescl.models.base import Model, Param
 
 MODEL_FORMAT = "kescl-model"
-MODEL_VERSION = 1
+MODEL_VERSION = 2  # 2: a choice at its default means the default of version 2 (formats/model.md)
+MODEL_VERSIONS_READ = (1, 2)
 MODEL_PATH_ENV = "KESCL_MODEL_PATH"
 
 
@@ -163,11 +164,13 @@ def model_from_dict(doc: dict, source: str = "model") -> Model:
     if doc.get("format", MODEL_FORMAT) != MODEL_FORMAT:
         raise KesclError(f"{source}: 'format' is {doc.get('format')!r}, not '{MODEL_FORMAT}'.")
     version = doc.get("version", MODEL_VERSION)
-    if version != MODEL_VERSION:
+    if version not in MODEL_VERSIONS_READ:
         raise KesclError(f"{source}: model file version {version!r} is not supported "
-                         f"(this kescl reads version {MODEL_VERSION}).")
+                         f"(this kescl reads versions {', '.join(map(str, MODEL_VERSIONS_READ))}).")
     cls = get_model_class(doc["model"], source)
-    return cls(doc.get("params", {}), source=source)
+    # a file of an earlier version that leaves a choice out meant that version's default
+    params = {**cls.earlier_choice_defaults.get(version, {}), **doc.get("params", {})}
+    return cls(params, source=source)
 
 
 def load_model(path: str | os.PathLike) -> Model:

@@ -52,6 +52,9 @@ class Model:
     kernel_defines: tuple[str, ...] = ()  # per-instance specialisation (see cl.context.program_for)
     schema: ClassVar[tuple[Param, ...]]             # the numeric parameters (all the fitter sees)
     choices: ClassVar[tuple[Param, ...]] = ()       # choice parameters (Param.choice)
+    # per earlier model-file version, the choices whose default has changed since: what a
+    # file of that version meant by leaving them out (kescl.models.model_from_dict)
+    earlier_choice_defaults: ClassVar[dict[int, dict[str, str]]] = {}
     summary: ClassVar[str]
     example_file: ClassVar[str]                     # its example model file (kescl.presets.example_model)
 

@@ -630,6 +630,7 @@ class KesMicrofacet(_KesBase):
     schema = _kes_schema((Param("eta", 1, 1.01, 3.0, 1.57, "relative refractive index (Fresnel)"),))
     choices = (Param.choice("masking", MASKING, DEFAULT_MASKING, "shadowing-masking: smith "
                             "(height-correlated, from D's own projected area) or v-cavity"),)
+    earlier_choice_defaults = {1: {"masking": "v-cavity"}}  # the default until model files of version 2
     fresnel_params = ("eta",)
     energy_budget = ("specular", "diffuse", 1.0)
     curves_normalised = True

@@ -205,9 +205,18 @@ class SpecularSeed:
             out[name] = (nodes, np.maximum(rho, self.lo))
         return out
 
+    def _latest_per(self) -> dict:
+        """The per-node sums with the factor the curves stand on: the flat one, or where the factor
+        follows the curves, the last fixed point's (reached at diffuse 0 if none yet)."""
+        if not self.follows:
+            return self.per
+        if self._warm is None:
+            self.curves(0.0)
+        return self._warm
+
     def max_diffuse(self) -> float:
         """The largest channel-mean diffuse the seed starts from: every node keeps TOP_KEEP of its reading."""
-        ratio = min(float(np.min(a / b)) for _, a, b, _ in self.per.values())
+        ratio = min(float(np.min(a / b)) for _, a, b, _ in self._latest_per().values())
         return max(math.pi * (1.0 - TOP_KEEP) * ratio, 0.0)
 
     def curves(self, diffuse: float = 0.0, shape: dict | None = None) -> dict:
@@ -264,7 +273,7 @@ class SpecularSeed:
 
     def report(self, diffuse: float = 0.0) -> dict:
         floored = {}
-        for name, (nodes, values) in self.node_values(diffuse).items():
+        for name, (nodes, values) in self.node_values(diffuse, self._latest_per()).items():
             low = nodes[values <= self.lo]
             if low.size:
                 floored[name] = [float(t) for t in low]

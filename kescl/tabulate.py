@@ -40,14 +40,38 @@ CELLS_PER_LAUNCH = 1 << 18
 ROTATIONS_PER_WIDTH = 12.0
 AZIMUTH_STEP = 32  # counts are multiples of this
 MIN_AZIMUTHS = 32
-MAX_AZIMUTHS = 8192
+MAX_AZIMUTHS = 65536  # the KES pole floor needs 16k-32k (BENCHMARKS.md)
 
 
-def rotations_for(model: Model) -> int:
-    """The rotation count of the model's isotropic table: ROTATIONS_PER_WIDTH over its
-    lobe's width in phi_h (Model.lobe_azimuth_width), rounded up to a multiple of
-    AZIMUTH_STEP within [MIN_AZIMUTHS, MAX_AZIMUTHS]; DEFAULT_AZIMUTHS for a model
-    that does not state its width."""
+# Where the integrand has kinks in the rotation (Model.rotation_kinks: a table read
+# bilinearly, the KES pole floor) the midpoint rule converges only as O(h^2), with a
+# constant no lobe width gives, so the count is measured: from the lobe's count, doubled
+# until the float64 table on PROBE_SHAPE at N and 2N differ by little enough that
+# Richardson's estimate of the 2N table's error (kink_error_estimate) is at most
+# KINK_TOLERANCE. The study in BENCHMARKS.md found the full grid's error within 1.4x of the
+# probe's; float32 rounding adds ~1.5e-6, so 2.5e-6 keeps every table within the 1e-5 bound.
+KINK_TOLERANCE = 2.5e-6
+PROBE_SHAPE = (45, 45, 90)
+FLOOR_FRACTION = 1e-6  # cells below this fraction of a table's largest value are not compared
+
+
+def max_rel_err(got: np.ndarray, ref: np.ndarray, floor_fraction: float = FLOOR_FRACTION) -> float:
+    """Largest relative difference of two tables' values over the cells where ref is above
+    floor_fraction of its largest (the measure of the float32 bound)."""
+    big = ref > floor_fraction * ref.max()
+    return float((np.abs(got - ref)[big] / ref[big]).max()) if big.any() else 0.0
+
+
+def kink_error_estimate(coarse_diff: float, fine_diff: float) -> float:
+    """Richardson's estimate of the error of the finest of three rotation counts N, 2N, 4N
+    (coarse_diff = |T_N - T_2N|, fine_diff = |T_2N - T_4N|): fine_diff / (r - 1) with r the
+    observed ratio of the two, taken as 4 (O(h^2), a kink's rate) at best and 2 (O(h)) at
+    worst, so a smooth integrand's faster convergence is never assumed."""
+    ratio = coarse_diff / fine_diff if fine_diff > 0 else 4.0
+    return fine_diff / (min(max(ratio, 2.0), 4.0) - 1.0)
+
+
+def _lobe_count(model: Model) -> int:
     width = model.lobe_azimuth_width()
     if width is None:
         return DEFAULT_AZIMUTHS
@@ -55,12 +79,65 @@ def rotations_for(model: Model) -> int:
     return int(min(max(n, MIN_AZIMUTHS), MAX_AZIMUTHS))
 
 
+def _model_key(model: Model) -> tuple:
+    import json
+
+    return model.name, json.dumps(model.to_dict(), sort_keys=True)
+
+
+_KINKED_COUNTS: dict[tuple, tuple[int, float]] = {}  # by _model_key: info, tabulate and the writers ask alike
+
+
+def _kinked_count(model: Model) -> tuple[int, float]:
+    """(count, Richardson's estimate of its probe table's error) by doubling (see KINK_TOLERANCE)."""
+    key = _model_key(model)
+    if key not in _KINKED_COUNTS:
+        if len(_KINKED_COUNTS) >= 64:
+            _KINKED_COUNTS.pop(next(iter(_KINKED_COUNTS)))
+        _KINKED_COUNTS[key] = _measure_kinked_count(model)
+    return _KINKED_COUNTS[key]
+
+
+def _measure_kinked_count(model: Model) -> tuple[int, float]:
+    i, j, k = _computed(PROBE_SHAPE, model.iso_mirror_symmetric)[:3]
+    probe = lambda n: tabulate_iso(model, n, "float64", shape=PROBE_SHAPE,  # noqa: E731
+                                   show_progress=False).rgb[i, j, k]
+    n = _lobe_count(model)
+    tables, diffs = [probe(n)], []
+    while True:
+        if 2 * n > MAX_AZIMUTHS:
+            return n, (kink_error_estimate(*diffs[-2:]) if len(diffs) > 1 else np.inf)
+        tables.append(probe(2 * n))
+        diffs.append(max_rel_err(tables[-2], tables[-1]))
+        n *= 2
+        estimate = kink_error_estimate(diffs[-2], diffs[-1]) if len(diffs) > 1 else diffs[-1]
+        if estimate <= KINK_TOLERANCE:
+            return n, estimate
+        tables = tables[-2:]
+
+
+def rotations_for(model: Model) -> int:
+    """The rotation count of the model's isotropic table: ROTATIONS_PER_WIDTH over its
+    lobe's width in phi_h (Model.lobe_azimuth_width), rounded up to a multiple of
+    AZIMUTH_STEP within [MIN_AZIMUTHS, MAX_AZIMUTHS]; DEFAULT_AZIMUTHS for a model
+    that does not state its width. Where the integrand has kinks in the rotation
+    (Model.rotation_kinks) that count doubled until measured converged (KINK_TOLERANCE)."""
+    if model.rotation_kinks() is None:
+        return _lobe_count(model)
+    return _kinked_count(model)[0]
+
+
 def rotation_rule(model: Model) -> str:
     """How rotations_for chose (for the table's provenance)."""
     width = model.lobe_azimuth_width()
-    if width is None:
-        return "default"
-    return f"lobe width {width:.3g}"
+    lobe = "default" if width is None else f"lobe width {width:.3g}"
+    kinks = model.rotation_kinks()
+    if kinks is None:
+        return lobe
+    n, estimate = _kinked_count(model)
+    verdict = "converged" if estimate <= KINK_TOLERANCE else "NOT converged at the cap"
+    return (f"{lobe}; kinks in the rotation ({kinks}): doubled to {n}, {verdict}, "
+            f"estimated error {estimate:.1e} on a {'x'.join(map(str, PROBE_SHAPE))} probe")
 
 
 def azimuth_angles(n_azimuth: int) -> np.ndarray:

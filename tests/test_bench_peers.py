@@ -40,7 +40,7 @@ def test_rotation_study_reports_the_rules_choice_and_converges():
     assert n > 64 and len(chosen) == 1 and chosen[0]["azimuths"] == n
     errs = {x["azimuths"]: x["max_rel_err"] for x in lines}
     assert errs[16] > errs[64] > errs[n] and errs[n] < 1e-5
-    assert lines[0]["reference_self_diff"] < 1e-9
+    assert lines[0]["reference_error_estimate"] < 1e-9  # a smooth integrand: converged to rounding
 
 
 def test_peer_contenders_compute_the_same_table():

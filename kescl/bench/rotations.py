@@ -3,35 +3,31 @@
 For each model and rotation count n: the float32 table's wall time and its
 largest relative error, over every computed cell above 1e-6 of the peak,
 against a converged float64 rotation average (the float64 table with
-REFERENCE_FACTOR times the largest count timed; its own convergence is
-checked against half as many rotations and reported). The rule's own choice
-(kescl.tabulate.rotations_for) is always among the counts.
+REFERENCE_FACTOR times the largest count timed; Richardson's estimate of its
+own error, from it, half and a quarter as many rotations, is reported). The
+rule's own choice (kescl.tabulate.rotations_for) is always among the counts.
 """
 
 from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from kescl import geometry as geo
 from kescl.models import Model
-from kescl.tabulate import computed_cells, rotations_for, tabulate_iso
+from kescl.tabulate import (FLOOR_FRACTION, computed_cells, kink_error_estimate, max_rel_err,  # noqa: F401
+                            rotations_for, tabulate_iso)
 
-FLOOR_FRACTION = 1e-6
 REFERENCE_FACTOR = 4
 
 
-def max_rel_err(got: np.ndarray, ref: np.ndarray, floor_fraction: float = FLOOR_FRACTION) -> float:
-    big = ref > floor_fraction * ref.max()
-    return float((np.abs(got - ref)[big] / ref[big]).max()) if big.any() else 0.0
-
-
 def converged_reference(model: Model, n_azimuth: int, shape=geo.MERL_SHAPE):
-    """The float64 table with n_azimuth rotations, and its difference to n_azimuth / 2."""
-    ref = tabulate_iso(model, n_azimuth, "float64", shape=shape, show_progress=False).rgb
-    half = tabulate_iso(model, n_azimuth // 2, "float64", shape=shape, show_progress=False).rgb
-    return ref, max_rel_err(half, ref)
+    """The float64 table with n_azimuth rotations (n_azimuth divisible by 4), and Richardson's
+    estimate of its error from the tables at n_azimuth / 2 and n_azimuth / 4
+    (kescl.tabulate.kink_error_estimate: honest for integrands with kinks in the rotation,
+    which converge as O(h^2), and for smooth ones, whose differences are at rounding)."""
+    ref, half, quarter = (tabulate_iso(model, n_azimuth // d, "float64", shape=shape, show_progress=False).rgb
+                          for d in (1, 2, 4))
+    return ref, kink_error_estimate(max_rel_err(quarter, half), max_rel_err(half, ref))
 
 
 def rotation_study(model: Model, label: str, counts=(32, 64, 128, 256, 512, 1024),
@@ -39,7 +35,7 @@ def rotation_study(model: Model, label: str, counts=(32, 64, 128, 256, 512, 1024
     """Yield one dict per rotation count: time, evaluations per second and error."""
     auto = rotations_for(model)
     counts = sorted(set(counts) | {auto})
-    ref, ref_self = converged_reference(model, REFERENCE_FACTOR * max(counts), shape)
+    ref, ref_error = converged_reference(model, REFERENCE_FACTOR * max(counts), shape)
     i, j, k, _ = computed_cells(model, shape)
     tabulate_iso(model, counts[0], shape=shape, show_progress=False)  # compile, make buffers
     for n in counts:
@@ -53,7 +49,7 @@ def rotation_study(model: Model, label: str, counts=(32, 64, 128, 256, 512, 1024
                "evals_per_s": round(len(i) * n / min(times)),
                "max_rel_err": max_rel_err(table.rgb[i, j, k], ref[i, j, k]),
                "reference_azimuths": REFERENCE_FACTOR * max(counts),
-               "reference_self_diff": ref_self}
+               "reference_error_estimate": ref_error}
 
 
 # Lobes far narrower in phi_h than the examples' (64 rotations leave errors of 0.14-0.87).
@@ -72,18 +68,41 @@ def strong_lobe(label: str) -> Model:
     return MODELS[name](params)
 
 
+# Integrands with kinks in the rotation (Model.rotation_kinks), where the midpoint rule
+# converges only as O(h^2): the example satin with Smith masking (a bilinear table in phi),
+# and the satin with rho_90 scaled by 1/100 and both bias curves by 1/10 (the pole floor
+# active at every node from 6 to 42 degrees), as kes and as kes-microfacet.
+KINKED_CASES = ("kes-microfacet-smith", "kes-pole-floor", "kes-microfacet-pole-floor")
+
+
+def kinked_case(label: str) -> Model:
+    from kescl.presets import example_model
+
+    if label == "kes-microfacet-smith":
+        return example_model("kes-microfacet").with_params(masking="smith")
+    base = example_model({"kes-pole-floor": "kes", "kes-microfacet-pole-floor": "kes-microfacet"}[label])
+    p = base.params
+    return base.with_params(rho_90=p["rho_90"] / 100, rho_45=p["rho_45"] / 10, rho_135=p["rho_135"] / 10)
+
+
+def case_model(label: str) -> Model:
+    """An example model by name, a STRONG_LOBES label or a KINKED_CASES label."""
+    from kescl.presets import example_model
+
+    if label in STRONG_LOBES:
+        return strong_lobe(label)
+    return kinked_case(label) if label in KINKED_CASES else example_model(label)
+
+
 def main(argv=None) -> None:
-    """python -m kescl.bench.rotations [CASE ...]: example names or STRONG_LOBES labels."""
+    """python -m kescl.bench.rotations [CASE ...]: example names, STRONG_LOBES or KINKED_CASES labels."""
     import json
     import sys
 
-    from kescl.presets import example_model
-
     cases = (argv if argv is not None else sys.argv[1:]) or [
-        "ggx-aniso", "ward-aniso", "ashikhmin-shirley", *STRONG_LOBES]
+        "ggx-aniso", "ward-aniso", "ashikhmin-shirley", *STRONG_LOBES, *KINKED_CASES]
     for case in cases:
-        model = strong_lobe(case) if case in STRONG_LOBES else example_model(case)
-        for line in rotation_study(model, case):
+        for line in rotation_study(case_model(case), case):
             print(json.dumps(line), flush=True)
 
 

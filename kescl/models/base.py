@@ -180,6 +180,13 @@ class Model:
         count (kescl.tabulate.rotations_for); None: no rule, the default count."""
         return None
 
+    def rotation_kinks(self) -> str | None:
+        """What puts kinks into the isotropic table's integrand as a function of the fabric
+        rotation (a table read piecewise-linearly, a max or min), in a few words; None where it
+        is smooth. The midpoint rule then converges only as O(h^2), which no lobe width
+        describes, and kescl.tabulate.rotations_for measures the count instead."""
+        return None
+
     def grid_rotation_values(self, az: np.ndarray) -> np.ndarray:
         """(len(az), k) float64: what the grid kernels' grid_terms reads per fabric rotation
         az (kernels/grid.h), computed once per table. By default cos and sin; a model whose

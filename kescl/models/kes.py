@@ -553,6 +553,10 @@ class _KesBase(Model):
     def poles(self) -> np.ndarray:
         return self.curves.poles()
 
+    def rotation_kinks(self) -> str | None:
+        # the pole floor is a max over psi: rho has a kink wherever it takes over
+        return "pole floor" if len(self.poles()) else None
+
     def grid_rotation_values(self, az: np.ndarray) -> np.ndarray:
         """Per rotation psi = az (kernels/kes_dist.h): the four orientation weights of eq. (1),
         the leaf's |sin 4 psi|^c and psi mod pi in Smith-table columns."""
@@ -652,6 +656,11 @@ class KesMicrofacet(_KesBase):
     @property
     def half_vector_anisotropy(self) -> bool:
         return not self.smith  # Smith's B reads each direction's own azimuth
+
+    def rotation_kinks(self) -> str | None:
+        # B is bilinear in phi: G has a kink wherever a direction crosses a table column
+        kinks = [k for k in ("Smith table" if self.smith else None, super().rotation_kinks()) if k]
+        return " and ".join(kinks) or None
 
     @cached_property
     def backfacing(self) -> np.ndarray:

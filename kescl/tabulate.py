@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import numpy as np
 
 from kescl import geometry as geo
@@ -48,8 +49,9 @@ MAX_AZIMUTHS = 65536  # the KES pole floor needs 16k-32k (BENCHMARKS.md)
 # constant no lobe width gives, so the count is measured: from the lobe's count, doubled
 # until the float64 table on PROBE_SHAPE at N and 2N differ by little enough that
 # Richardson's estimate of the 2N table's error (kink_error_estimate) is at most
-# KINK_TOLERANCE. The study in BENCHMARKS.md found the full grid's error within 1.4x of the
-# probe's; float32 rounding adds ~1.5e-6, so 2.5e-6 keeps every table within the 1e-5 bound.
+# KINK_TOLERANCE. Measured (BENCHMARKS.md): the full grid's error is within 1.9x of the
+# probe's, and float32 rounding adds 1.5e-6 (256 rotations) to 3e-6 (32768), so 2.5e-6
+# keeps every table within the 1e-5 bound (2.5e-6 x 1.9 + 3e-6 < 1e-5).
 KINK_TOLERANCE = 2.5e-6
 PROBE_SHAPE = (45, 45, 90)
 FLOOR_FRACTION = 1e-6  # cells below this fraction of a table's largest value are not compared
@@ -80,8 +82,6 @@ def _lobe_count(model: Model) -> int:
 
 
 def _model_key(model: Model) -> tuple:
-    import json
-
     return model.name, json.dumps(model.to_dict(), sort_keys=True)
 
 
@@ -113,7 +113,7 @@ def _measure_kinked_count(model: Model) -> tuple[int, float]:
         estimate = kink_error_estimate(diffs[-2], diffs[-1]) if len(diffs) > 1 else diffs[-1]
         if estimate <= KINK_TOLERANCE:
             return n, estimate
-        tables = tables[-2:]
+        tables = tables[-1:]
 
 
 def rotations_for(model: Model) -> int:

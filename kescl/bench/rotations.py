@@ -15,7 +15,7 @@ import time
 from kescl import geometry as geo
 from kescl.models import Model
 from kescl.tabulate import (FLOOR_FRACTION, computed_cells, kink_error_estimate, max_rel_err,  # noqa: F401
-                            rotations_for, tabulate_iso)
+                            rotation_rule, rotations_for, tabulate_iso)
 
 REFERENCE_FACTOR = 4
 
@@ -32,8 +32,12 @@ def converged_reference(model: Model, n_azimuth: int, shape=geo.MERL_SHAPE):
 
 def rotation_study(model: Model, label: str, counts=(32, 64, 128, 256, 512, 1024),
                    shape=geo.MERL_SHAPE, repeats: int = 1):
-    """Yield one dict per rotation count: time, evaluations per second and error."""
+    """Yield one dict per rotation count: time, evaluations per second and error, and the
+    time the rule took to choose (rule_seconds: for an integrand with kinks, the probe
+    tables it measures, with their program builds, unless this process has asked before)."""
+    t0 = time.perf_counter()
     auto = rotations_for(model)
+    rule_seconds = round(time.perf_counter() - t0, 3)
     counts = sorted(set(counts) | {auto})
     ref, ref_error = converged_reference(model, REFERENCE_FACTOR * max(counts), shape)
     i, j, k, _ = computed_cells(model, shape)
@@ -45,7 +49,8 @@ def rotation_study(model: Model, label: str, counts=(32, 64, 128, 256, 512, 1024
             table = tabulate_iso(model, n, shape=shape, show_progress=False)
             times.append(time.perf_counter() - t0)
         yield {"case": label, "model": model.name, "azimuths": n, "chosen": n == auto,
-               "lobe_width": model.lobe_azimuth_width(), "seconds": round(min(times), 4),
+               "lobe_width": model.lobe_azimuth_width(), "rule": rotation_rule(model),
+               "rule_seconds": rule_seconds, "seconds": round(min(times), 4),
                "evals_per_s": round(len(i) * n / min(times)),
                "max_rel_err": max_rel_err(table.rgb[i, j, k], ref[i, j, k]),
                "reference_azimuths": REFERENCE_FACTOR * max(counts),

@@ -570,7 +570,8 @@ class _KesBase(Model):
         half maximum over 1.287, which for GGX's grazing profile 1 / (1 + psi^2 / w^2)^2 is
         w = alpha_lo / alpha_hi (the GGX model's rule). Where the pole rule is active
         (poles()) rho has kinks in psi and the rotation average converges only
-        algebraically, which no width describes (BENCHMARKS.md)."""
+        algebraically, which no width describes (BENCHMARKS.md): rotation_kinks says so,
+        and kescl.tabulate.rotations_for measures the count instead."""
         theta = np.radians(np.arange(0.25, 90.0, 0.5))[:, None]
         psi = (np.arange(LOBE_PSI_SAMPLES) + 0.5) * (math.pi / LOBE_PSI_SAMPLES)
         rho = self.curves.rho_at(theta, np.sin(theta) * np.cos(psi), np.sin(theta) * np.sin(psi))

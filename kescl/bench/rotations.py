@@ -76,7 +76,8 @@ def strong_lobe(label: str) -> Model:
 # Integrands with kinks in the rotation (Model.rotation_kinks), where the midpoint rule
 # converges only as O(h^2): the example satin with Smith masking (a bilinear table in phi),
 # and the satin with rho_90 scaled by 1/100 and both bias curves by 1/10 (the pole floor
-# active at every node from 6 to 42 degrees), as kes and as kes-microfacet.
+# active at every node from 6 to 42 degrees), as kes and as kes-microfacet with V-cavity
+# masking (with Smith as well the rule chooses as many rotations, each dearer: BENCHMARKS.md).
 KINKED_CASES = ("kes-microfacet-smith", "kes-pole-floor", "kes-microfacet-pole-floor")
 
 
@@ -85,7 +86,10 @@ def kinked_case(label: str) -> Model:
 
     if label == "kes-microfacet-smith":
         return example_model("kes-microfacet").with_params(masking="smith")
-    base = example_model({"kes-pole-floor": "kes", "kes-microfacet-pole-floor": "kes-microfacet"}[label])
+    if label == "kes-pole-floor":
+        base = example_model("kes")
+    else:
+        base = example_model("kes-microfacet").with_params(masking="v-cavity")
     p = base.params
     return base.with_params(rho_90=p["rho_90"] / 100, rho_45=p["rho_45"] / 10, rho_135=p["rho_135"] / 10)
 

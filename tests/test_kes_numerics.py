@@ -464,6 +464,27 @@ def test_z_and_the_smith_table_split_at_the_leaf_are_the_plain_rule_sums():
         assert model.backfacing[i, j] == pytest.approx(np.sum(np.maximum(-(m @ w), 0.0) * d), rel=1e-12)
 
 
+def test_the_smith_tables_device_sums_are_their_numpy_twins():
+    """kes_backfacing_sums (OpenCL, float64) against backfacing_sums_reference, every block of a
+    narrow anisotropic lobe's split (rows starting at different table rows) and a broad one's."""
+    from kescl.models import kes
+
+    for model in (model_from_dict({"model": "kes-microfacet", "params": broad_params()}),
+                  example_model("kes-microfacet")):
+        split = kes._LeafSplit(kes._distribution_key(model.params)[: len(kes.SHAPE_PARAMS)],
+                               2.0 * math.pi)
+        mass = split.plain * split.weight
+        rng = np.random.default_rng(5)
+        rows = np.sort(rng.choice(split.theta.size, 12, replace=False))
+        first = kes.MASK_NP * rng.integers(0, kes.MASK_NT - 1, rows.size)
+        groups = [(rows[first == lo], int(lo)) for lo in np.unique(first)]
+        starts = np.arange(0, split.psi.size, 16)
+        args = (np.sin(split.theta), np.cos(split.theta), split.psi, mass, starts, groups)
+        for got, want in zip(kes.backfacing_sums(*args), kes.backfacing_sums_reference(*args)):
+            assert got.shape == want.shape
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14 * want.max())
+
+
 def test_the_smith_table_is_kept_while_only_diffuse_specular_and_eta_move():
     from kescl.models import kes
 

@@ -431,7 +431,10 @@ def _backfacing_split(shape_key: tuple) -> tuple:
     psi points where |sin 4 psi| takes its j-th value (the rule repeats itself in every octant,
     mirrored, so there are few), which the leaf factor weights by g(theta) a |sin 4 psi_j|^c.
     A facet at theta_h faces away from w only if cos theta_w < sin theta_h, so each row's sums
-    start at the first table row it reaches; rows are grouped by that start (ends of blocks)."""
+    start at the first table row it reaches; rows are grouped by that start (ends of blocks).
+    The sums (126 rows x 960 psi points x 1,104 directions) run on the OpenCL device:
+    :func:`backfacing_sums` (its NumPy twin took 1-2 s, and seed mode's Smith factor builds a
+    split per curve round)."""
     split = _LeafSplit(shape_key, 2.0 * math.pi)
     mass = split.plain * split.weight                                       # (theta, psi)
     # points that together hold under 1e-14 of the leafless mass cannot matter (B <= that mass, and
@@ -443,14 +446,25 @@ def _backfacing_split(shape_key: tuple) -> tuple:
     order = np.argsort(inverse, kind="stable")
     starts = np.searchsorted(inverse[order], np.arange(values.size))
     sin4 = np.array([split.sin4[inverse == j].mean() for j in range(values.size)])
-    w = -_mask_directions()
-    cp, sp, mass = np.cos(split.psi[order]), np.sin(split.psi[order]), mass[:, order]  # by class
     first = MASK_NP * np.argmax(np.linspace(1.0, 0.0, MASK_NT)[None, :] < st[rows, None], axis=1)
-    plain = np.zeros(w.shape[0])
+    groups = [(rows[first == lo], int(lo)) for lo in np.unique(first)]
+    parts = backfacing_sums(st, ct, split.psi[order], mass[:, order], starts, groups)
+    plain = np.zeros(MASK_NT * MASK_NP)
     blocks = []                                          # (rows, first table index, sums)
-    for lo in np.unique(first):
-        group = rows[first == lo]
-        part = np.empty((group.size, w.shape[0] - lo, values.size))
+    for (group, lo), part in zip(groups, parts):
+        plain[lo:] += part.sum(axis=(0, 2))
+        blocks.append((group, lo, part))
+    return split, blocks, plain, sin4
+
+
+def backfacing_sums_reference(st, ct, psi, mass, starts, groups) -> list[np.ndarray]:
+    """Per block (rows, lo) of :func:`_backfacing_split`, the sums (rows, table directions from lo,
+    psi classes) of max(-w.m, 0) mass over each class (contiguous from ``starts``); float64 NumPy."""
+    w = -_mask_directions()
+    cp, sp = np.cos(psi), np.sin(psi)
+    parts = []
+    for group, lo in groups:
+        part = np.empty((group.size, w.shape[0] - lo, starts.size))
         back = np.empty((w.shape[0] - lo, cp.size))
         for k, r in enumerate(group):
             m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])      # (3, psi)
@@ -458,9 +472,33 @@ def _backfacing_split(shape_key: tuple) -> tuple:
             np.maximum(back, 0.0, out=back)
             np.multiply(back, mass[r], out=back)
             part[k] = np.add.reduceat(back, starts, axis=1)
-        plain[lo:] += part.sum(axis=(0, 2))
-        blocks.append((group, int(lo), part))
-    return split, blocks, plain, sin4
+        parts.append(part)
+    return parts
+
+
+def backfacing_sums(st, ct, psi, mass, starts, groups) -> list[np.ndarray]:
+    """:func:`backfacing_sums_reference` by the OpenCL kernel kes_backfacing_sums (float64)."""
+    import pyopencl as cl
+
+    from kescl.cl.context import build_program, get_context, get_queue
+
+    ctx, q, mf = get_context(), get_queue(), cl.mem_flags
+    up = lambda a, t=np.float64: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
+                                           hostbuf=np.ascontiguousarray(a, dtype=t))
+    kernel = cl.Kernel(build_program(("kes_backfacing.cl",), True), "kes_backfacing_sums")
+    dirs, n_dirs = up(_mask_directions()), MASK_NT * MASK_NP
+    trig, cp, sp = up(np.stack([st, ct], axis=1)), up(np.cos(psi)), up(np.sin(psi))
+    mbuf, bounds = up(mass), up(np.append(starts, psi.size), np.int32)
+    parts = []
+    for group, lo in groups:
+        part = np.empty((group.size, n_dirs - lo, starts.size))
+        out = cl.Buffer(ctx, mf.WRITE_ONLY, part.nbytes)
+        kernel(q, (n_dirs - lo, group.size), None, dirs, trig, cp, sp, mbuf, bounds, up(group, np.int32),
+               np.int32(lo), np.int32(psi.size), np.int32(starts.size), out)
+        parts.append((part, out))
+    for part, out in parts:
+        cl.enqueue_copy(q, part, out)
+    return [part for part, _ in parts]
 
 
 @lru_cache(maxsize=256)

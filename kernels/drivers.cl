@@ -16,15 +16,18 @@
  * per-cell kernels at the end of this file instead.
  */
 
-/* f(wi, wo) at n direction pairs; wi, wo and out are (n, 3) row-major. */
+/* f(wi, wo) at n direction pairs; wi, wo and out are (3, n): one plane per component.
+ * (Rows of three, wi[3 g + k], kept PoCL from vectorising the work-item loop: every
+ * model's eval_dirs ran scalar, 2.8-5.6x slower, with the same values bit for bit.) */
 __kernel void eval_dirs(__global const REAL* restrict wi,
                         __global const REAL* restrict wo,
                         __global const REAL* restrict p,
-                        __global REAL* restrict out)
+                        __global REAL* restrict out,
+                        const int n)
 {
     const size_t g = get_global_id(0);
-    const REAL ix = wi[3 * g], iy = wi[3 * g + 1], iz = wi[3 * g + 2];
-    const REAL ox = wo[3 * g], oy = wo[3 * g + 1], oz = wo[3 * g + 2];
+    const REAL ix = wi[g], iy = wi[n + g], iz = wi[2 * n + g];
+    const REAL ox = wo[g], oy = wo[n + g], oz = wo[2 * n + g];
     /* h = normalize(wi + wo), scaled by its largest component first so a sum
      * near 0 (both directions grazing at the mirror) does not underflow when squared */
     const REAL sx = ix + ox, sy = iy + oy, sz = iz + oz;
@@ -33,9 +36,9 @@ __kernel void eval_dirs(__global const REAL* restrict wi,
     const REAL ux = sx * inv_big, uy = sy * inv_big, uz = sz * inv_big;
     const REAL hn = R(1.0) / K_SQRT(k_max(ux * ux + uy * uy + uz * uz, K_TINY));
     rgb_t f = kescl_brdf(ix, iy, iz, ox, oy, oz, ux * hn, uy * hn, uz * hn, p);
-    out[3 * g] = f.r;
-    out[3 * g + 1] = f.g;
-    out[3 * g + 2] = f.b;
+    out[g] = f.r;
+    out[n + g] = f.g;
+    out[2 * n + g] = f.b;
 }
 
 /* f at one grid cell: the half vector h = R_z(az) R_y(theta_h) z (exact), and

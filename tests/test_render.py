@@ -313,12 +313,13 @@ def _eval_table_kernel(source, wi, wo, precision):
     ctx, q = get_context(), get_queue()
     mf = cl.mem_flags
     buf = lambda a: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a, dt))
-    out = np.empty((len(wi), 3), dt)
+    out = np.empty((3, len(wi)), dt)  # eval_dirs reads and writes (3, n) planes
     obuf = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
     prog = program_for(type(source), precision == "float64", specialise=False, extra=("render.cl",))
-    cl.Kernel(prog, "eval_dirs")(q, (len(wi),), None, buf(wi), buf(wo), buf(source.pack()), obuf)
+    cl.Kernel(prog, "eval_dirs")(q, (len(wi),), None, buf(np.asarray(wi).T), buf(np.asarray(wo).T),
+                                 buf(source.pack()), obuf, np.int32(len(wi)))
     cl.enqueue_copy(q, out, obuf)
-    return out.astype(np.float64)
+    return out.T.astype(np.float64)
 
 
 @pytest.fixture(scope="module")

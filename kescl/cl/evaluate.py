@@ -26,8 +26,9 @@ class DirectionEvaluator:
         # one program for every iteration, without what the (fixed) choices leave out
         self._prog = program_for(model_cls, double, specialise=False, choices=choices)
         self._kernel = cl.Kernel(self._prog, "eval_dirs")
-        to_dev = lambda a: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
-                                     hostbuf=np.ascontiguousarray(a, dtype=self.dtype))
+        # (3, n) planes, the layout eval_dirs vectorises over (kernels/drivers.cl)
+        to_dev = lambda a: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
+                                     hostbuf=np.ascontiguousarray(np.asarray(a).T, dtype=self.dtype))
         self._wi = to_dev(wi)
         self._wo = to_dev(wo)
         self._out = cl.Buffer(ctx, mf.WRITE_ONLY, max(self.n, 1) * 3 * np.dtype(self.dtype).itemsize)
@@ -42,10 +43,10 @@ class DirectionEvaluator:
         # A fresh small buffer per call: creating it copies p on the host, where rewriting
         # one buffer would cost a blocking round trip through the queue (measured slower).
         pbuf = cl.Buffer(get_context(), cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=p)
-        self._kernel(q, (self.n,), None, self._wi, self._wo, pbuf, self._out)
-        out = np.empty((self.n, 3), dtype=self.dtype)  # the caller's own array: one pass
-        cl.enqueue_copy(q, out, self._out)
-        return out if self.dtype == np.float64 else out.astype(np.float64)
+        self._kernel(q, (self.n,), None, self._wi, self._wo, pbuf, self._out, np.int32(self.n))
+        planes = np.empty((3, self.n), dtype=self.dtype)
+        cl.enqueue_copy(q, planes, self._out)
+        return np.ascontiguousarray(planes.T, dtype=np.float64)  # the caller's own (n, 3) array
 
 
 def evaluate(model: Model, wi: np.ndarray, wo: np.ndarray, precision: str = "float64") -> np.ndarray:

@@ -493,7 +493,9 @@ def backfacing_sums(st, ct, psi, mass, starts, groups) -> list[np.ndarray]:
     for group, lo in groups:
         part = np.empty((group.size, n_dirs - lo, starts.size))
         out = cl.Buffer(ctx, mf.WRITE_ONLY, part.nbytes)
-        kernel(q, (n_dirs - lo, group.size), None, dirs, trig, cp, sp, mbuf, bounds, up(group, np.int32),
+        # one work-group shape for every block (lo and n_dirs are whole table rows of MASK_NP):
+        # PoCL compiles a kernel per work-group shape, and left to choose it picks one per block
+        kernel(q, (n_dirs - lo, group.size), (MASK_NP, 1), dirs, trig, cp, sp, mbuf, bounds, up(group, np.int32),
                np.int32(lo), np.int32(psi.size), np.int32(starts.size), out)
         parts.append((part, out))
     for part, out in parts:

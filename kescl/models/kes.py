@@ -503,18 +503,38 @@ def backfacing_sums(st, ct, psi, mass, starts, groups) -> list[np.ndarray]:
     return [part for part, _ in parts]
 
 
+@lru_cache(maxsize=8)
+def _leaf_rows(shape_key: tuple, c: float) -> list[np.ndarray]:
+    """Per block of the split, its rows' sums over the psi classes weighted by |sin 4 psi_j|^c:
+    the part of the leaf's table that depends on c alone (b moves only the rows' weights g)."""
+    _split, blocks, _plain, sin4 = _backfacing_split(shape_key)
+    h = sin4 ** c
+    return [np.einsum("rwj,j->rw", part, h) for _, _, part in blocks]  # einsum, not BLAS: as Z
+
+
+@lru_cache(maxsize=16)
+def _leaf_sum(shape_key: tuple, c: float, g: bytes) -> np.ndarray:
+    """The leaf factor's share of the table without a: sum over rows r and classes j of
+    g[r] |sin 4 psi_j|^c part[r, w, j] (g, from the curves and b, as float64 bytes)."""
+    _split, blocks, _plain, _sin4 = _backfacing_split(shape_key)
+    weight, out = np.frombuffer(g), np.zeros(MASK_NT * MASK_NP)
+    for (group, lo, _), rows in zip(blocks, _leaf_rows(shape_key, c)):
+        out[lo:] += np.einsum("r,rw->w", weight[group], rows)
+    return out
+
+
 @lru_cache(maxsize=256)
 def _backfacing_table(key: tuple) -> np.ndarray:
     # Like Z, once per distribution (it depends on nothing else), by the same rule over the full
     # turn of psi (max(-w.m, 0) is not pi-periodic), with D normalised by the cached Z; a fit that
-    # moves only a, b and c reuses the leafless sums.
+    # moves only a, b and c reuses the leafless sums, one that moves a alone or a and b the sums
+    # over the psi classes too (the contraction over the classes reads all 30 MB of the split).
     cv = _curves(key)
-    split, blocks, plain, sin4 = _backfacing_split(key[: len(SHAPE_PARAMS)])
+    shape_key = key[: len(SHAPE_PARAMS)]
+    split, _blocks, plain, _sin4 = _backfacing_split(shape_key)
     out = plain.copy()
     if cv.a != 0.0:
-        g, h = split.g(cv), sin4 ** cv.c
-        for group, lo, part in blocks:  # einsum, not BLAS: as Z
-            out[lo:] += cv.a * np.einsum("r,rw->w", g[group], np.einsum("rwj,j->rw", part, h))
+        out += cv.a * _leaf_sum(shape_key, float(cv.c), split.g(cv).tobytes())
     out = out.reshape(MASK_NT, MASK_NP) / _normalisation(key)
     out[0] = 0.0  # the normal sees no back-facing facet
     return np.concatenate([out, out[:, :1]], axis=1)  # wrap column: phi = pi is phi = 0

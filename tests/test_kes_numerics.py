@@ -501,6 +501,23 @@ def test_the_smith_table_is_kept_while_only_diffuse_specular_and_eta_move():
     assert kes._backfacing_split.cache_info().misses == leafless
 
 
+def test_a_smith_table_moving_a_and_b_alone_reuses_the_class_sums_and_equals_a_fresh_one():
+    from kescl.models import kes
+
+    model = model_from_dict({"model": "kes-microfacet", "params": {
+        **broad_params(), "correction_a": 0.5, "correction_b": 0.8, "correction_c": 4.0}})
+    model.backfacing
+    contractions = kes._leaf_rows.cache_info().misses
+    moved = model.with_params(correction_a=1.5, correction_b=1.3)
+    table = moved.backfacing
+    assert kes._leaf_rows.cache_info().misses == contractions   # c unchanged: the class sums kept
+    for cache in (kes._backfacing_table, kes._leaf_sum, kes._leaf_rows):
+        cache.cache_clear()
+    fresh = model_from_dict({"model": "kes-microfacet", "params": moved.to_dict()["params"]}).backfacing
+    np.testing.assert_allclose(table, fresh, rtol=1e-14, atol=0.0)
+    assert not np.allclose(table, model.backfacing, rtol=1e-3)
+
+
 @pytest.mark.slow
 def test_smith_table_matches_adaptive_quadrature_slow():
     check_smith_table(model_from_dict({"model": "kes-microfacet", "params": broad_params()}))

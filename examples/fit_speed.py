@@ -5,7 +5,10 @@
 OLD_TREE is a checkout of the earlier code (e.g. `git archive <commit> | tar -x -C OLD_TREE`);
 the other tree is the one this script belongs to. Each fit runs with the default options
 (seed mode for the KES forms) in a fresh process per tree, the two trees alternating model by
-model so both see the same load on a shared machine; kes-microfacet runs once per masking.
+model so both see the same load on a shared machine; kes-microfacet runs as `kescl fit` runs it
+(masking "default": where the samples' theta_d spreads the fit tries every masking and keeps the
+lowest loss) and once per masking held with --fix masking=... (in a tree whose fits try the
+maskings; an older one gets it as the class default).
 Every fit gets a wall-clock budget (--budget): a fit stopped by it says so ("stopped": true),
 and its time is then a lower bound. One JSON line per fit, then one per model and masking
 with the before/after ratio and each tree's time as a multiple of its own ggx-aniso fit.
@@ -22,12 +25,17 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent.parent
 CASES = [("ggx-aniso", None), ("ward-aniso", None), ("ashikhmin-shirley", None), ("kes", None),
-         ("kes-microfacet", "v-cavity"), ("kes-microfacet", "smith")]
+         ("kes-microfacet", "default"), ("kes-microfacet", "v-cavity"), ("kes-microfacet", "smith")]
 
-# Run in the tree under test. The masking is set as the class's default because an older tree
-# cannot be asked for it on the command line; the kernel is built before the clock starts.
+# Run in the tree under test. A held masking is fixed (--fix) in a tree whose fitter tries the
+# maskings (_choices_to_try), else set as the class's default (an older tree); the kernel is
+# built before the clock starts.
 CHILD = r"""
 import dataclasses, json, sys, time
+# kernels/ and examples/ from the tree under test: an editable install's finder would map the
+# kescl.kernels package to the installed checkout's whichever tree PYTHONPATH names
+sys.meta_path[:] = [f for f in sys.meta_path
+                    if not str(getattr(f, "__module__", "")).startswith("__editable__")]
 from kescl.capture import read_capture
 from kescl.cl.evaluate import evaluate
 from kescl.fit.fitter import fit_model
@@ -35,19 +43,24 @@ from kescl.models import get_model_class
 from kescl.presets import example_model
 paths, name, masking, budget = json.loads(sys.argv[1])
 caps = [read_capture(p) for p in paths]
+import kescl.fit.fitter as fitter
 cls = get_model_class(name)
-if masking is not None:
+fix = None
+if masking not in (None, "default"):
     cls.choices = tuple(dataclasses.replace(p, default=masking) if p.name == "masking" else p
                         for p in cls.choices)
+    if hasattr(fitter, "_choices_to_try"):
+        fix = {"masking": masking}
 wi, wo = caps[-1].directions()
 evaluate(example_model(name), wi[:64], wo[:64])
 t0 = time.perf_counter()
-model, prov = fit_model(caps, name, progress=False, max_time=budget)
+model, prov = fit_model(caps, name, progress=False, max_time=budget, **({"fix": fix} if fix else {}))
 wall = time.perf_counter() - t0
 fit = prov["fit"]
 stopped = any(s.get("result") in ("FORCED_STOP", "MAXTIME_REACHED") for s in fit["stages"])
 print(json.dumps({"wall_s": round(wall, 2), "evaluations": fit["evaluations"], "samples": fit["samples"],
-                  "loss": fit["loss"]["value"], "masking": model.params.get("masking"), "stopped": stopped}))
+                  "loss": fit["loss"]["value"], "masking": model.params.get("masking"), "stopped": stopped,
+                  "choices": fit.get("choices")}))
 """
 
 

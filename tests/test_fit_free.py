@@ -286,3 +286,59 @@ def test_a_models_choice_survives_the_parameter_box():
     model = space.model(space.encode(start))
     assert model.params["masking"] == "smith"
     assert model.params["eta"] == pytest.approx(start["eta"])
+
+
+@pytest.mark.parametrize("name, masking", [("ggx-aniso", None), ("kes-microfacet", "smith"),
+                                           ("kes-microfacet", "v-cavity")])
+def test_the_float32_objective_is_the_float64_reference_within_float32_rounding(name, masking):
+    """The polishes' float32 objective: its values within eval_dirs' float32 bound of the float64
+    NumPy reference (4e-5 relative with the four-leaf term, away from grazing theta_d:
+    tests/test_models_kes.py), its loss within 1e-5 relative of the float64 objective's."""
+    from kescl import geometry as geo
+
+    caps = [fabric_capture(SPECULAR_POSES), fabric_capture(HALF_PLAN[::4], noise=0.01, seed=4)]
+    prep = prepare_fit(caps, name, fix={"masking": masking} if masking else None)
+    space = ParameterSpace(prep.cls, prep.params, prep.free, True)
+    f64, f32 = (Objective(space, prep.samples, prep.loss, double=d) for d in (True, False))
+    assert (f32.precision, f32.evaluator.dtype, f64.precision) == ("float32", np.float32, "float64")
+    wi, wo = prep.samples.wi, prep.samples.wo
+    th, _, td, _ = geo.dirs_to_half_diff(wi, wo)
+    ok = td < np.radians(75)
+    checked = 0
+    for x in np.random.default_rng(3).random((40, space.k)):
+        try:
+            model = space.model(x)
+        except KesclError:      # a joint constraint the box does not encode (diffuse + specular <= 1)
+            continue
+        ref = model.reference(wi, wo)[ok]
+        got = f32.evaluator(model.pack())[ok]
+        assert np.max(np.abs(got - ref) / np.maximum(ref, 1e-6 * ref.max())) < 4e-5
+        assert f32.value(x) == pytest.approx(f64.value(x), rel=1e-5)
+        checked += 1
+        if checked == 5:
+            break
+    assert checked == 5
+
+
+@pytest.mark.parametrize("name", ["ggx-aniso", "kes-microfacet"])
+def test_float32_polishes_then_a_float64_one_end_at_the_float64_polish_loss(name, monkeypatch):
+    """On a capture larger than the local stage's stride, the polishes in float32 and the last in
+    float64 end within 1e-5 (relative) of the loss of polishing in float64 throughout, and the
+    loss reported is the float64 objective's at the parameters returned."""
+    monkeypatch.setattr(free_mode, "GLOBAL_SAMPLES", 256)
+    monkeypatch.setattr(free_mode, "LOCAL_SAMPLES", 512)   # so the polishes run, on 2,814 samples
+    caps = [fabric_capture(SPECULAR_POSES), fabric_capture(HALF_PLAN, noise=0.01, seed=6)]
+    prep = prepare_fit(caps, name, fix={"masking": "v-cavity"} if name == "kes-microfacet" else None)
+    runs = {}
+    for polish32 in (False, True):
+        monkeypatch.setattr(free_mode, "POLISH_FLOAT32", polish32)
+        runs[polish32] = free_mode.optimise(prep.cls, prep.params, prep.free, prep.samples, prep.loss,
+                                            prep.optimizer, rgb_per_channel=prep.per_channel)
+    r32, r64 = runs[True], runs[False]
+    polishes = [s for s in r32["stages"] if s["stage"].startswith("polish")]
+    assert polishes and all(s["precision"] == "float32" for s in polishes)
+    assert r32["stages"][-1]["stage"] == "final polish" and r32["stages"][-1]["precision"] == "float64"
+    assert all(s["precision"] == "float64" for s in r64["stages"] if s["samples"] == prep.samples.n)
+    assert r32["loss"] == pytest.approx(r64["loss"], rel=1e-5)
+    space = ParameterSpace(prep.cls, r32["params"], [], True)
+    assert Objective(space, prep.samples, prep.loss).value(np.zeros(0)) == pytest.approx(r32["loss"], rel=1e-13)

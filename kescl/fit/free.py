@@ -13,8 +13,9 @@ Stages (all in the unit box of :mod:`kescl.fit.space`):
    others (multi-start).
 3. On captures larger than LOCAL_SAMPLES, a polish on all samples, with the
    local algorithm starting with small steps, of the first start's result and
-   of any later one that beats it on the stride. Coarse to fine keeps most
-   evaluations cheap. A misfitting model's optimum on a stride depends on
+   of any later one that beats it on the stride, in float32 (POLISH_FLOAT32);
+   then the best of them polished once more in float64, so the fit's loss and
+   parameters are float64's. Coarse to fine keeps most evaluations cheap. A misfitting model's optimum on a stride depends on
    the stride: for GGX on the 33,424-sample satin capture it lay 3-6 % of loss
    above the full optimum with 4096 samples and 0.3-0.5 % with 8192
    (measured), hence 8192, and the polish.
@@ -58,6 +59,14 @@ GLOBAL_SAMPLES = 1024      # samples the global stage sees (an even stride of th
 LOCAL_SAMPLES = 8192       # samples the multi-start local stage sees; a final polish sees all
 POLISH_INITIAL_STEP = 0.01  # box units: the polish starts next to the local stage's optimum
 COARSE_FTOL_REL = 1e-4     # local stage on a stride: its optimum lies a few % of loss off the fit's
+# The polishes on all samples but the last evaluate in float32: twice the SIMD width on this CPU
+# (kes-microfacet's kernel on 33,540 samples: 1.2 ms against 2.4), within 1e-5 of float64 per
+# value. They stop at a relative change of POLISH_FLOAT32_FTOL_REL (rounding alone moves a float32
+# loss by ~1e-8-1e-7: LOCAL_FTOL_REL would chase it), and the last polish, float64 from their best
+# point, stops as every local run does. On the satin and dyed captures the fit's final loss lay
+# within 2e-6 (relative, above or below) of polishing in float64 throughout (BENCHMARKS.md).
+POLISH_FLOAT32 = True
+POLISH_FLOAT32_FTOL_REL = 1e-7
 GLOBAL_EVALS_PER_DIM = 40
 LOCAL_EVALS_PER_DIM = 100
 LOCAL_FTOL_REL = 1e-9
@@ -235,7 +244,7 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
             inner.set_maxeval(LOCAL_EVALS_PER_DIM * (k + 1) // 4)
             opt.set_local_optimizer(inner)
         stage = {"stage": "global", "algorithm": optimizer.global_alg, "dimensions": k,
-                 "samples": int(index.size), "rgb": "achromatic"}
+                 "samples": int(index.size), "rgb": "achromatic", "precision": gobj.precision}
         _run(opt, gobj, gspace.encode(start), stage, deadline, running)
         stages.append(stage)
         if index.size == samples.n:  # the global stage saw every sample: its losses are the fit's
@@ -258,14 +267,19 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
     index = _stride(samples.n, LOCAL_SAMPLES)
     coarse = index.size < samples.n
     lobj = Objective(space, samples.subset(index), loss, clock=t0, on_eval=watch) if coarse else full
+    # the polishes' objective: all samples, in float32 where a float64 polish follows
+    pobj = Objective(space, samples, loss, clock=t0, on_eval=watch, double=False) \
+        if coarse and POLISH_FLOAT32 else full
     if coarse:
         objectives.append(lobj)
+    if pobj is not full:
+        objectives.append(pobj)
     best_coarse = best_local = float("inf")
     for i, x0 in enumerate(starts):
         if past_deadline():
             break
         stage = {"stage": f"local {i + 1}", "algorithm": optimizer.local_alg, "dimensions": space.k,
-                 "samples": int(index.size), "rgb": rgb}
+                 "samples": int(index.size), "rgb": rgb, "precision": lobj.precision}
         # on a stride the optimum is only near the fit's: no need to pin it down
         make = lambda: _local_opt(optimizer.local_alg, space.k, lobj,  # noqa: E731
                                   ftol_rel=COARSE_FTOL_REL if coarse else None)
@@ -276,10 +290,19 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
             continue
         best_coarse = lobj.run_best_loss
         stage = {"stage": f"polish {i + 1}", "algorithm": optimizer.local_alg, "dimensions": space.k,
-                 "samples": samples.n, "rgb": rgb}
-        make = lambda: _local_opt(optimizer.local_alg, space.k, full, POLISH_INITIAL_STEP)  # noqa: E731
-        _run_local(make, full, lobj.run_best_x, stage, deadline, running, lambda loss: loss <= full.best_loss)
+                 "samples": samples.n, "rgb": rgb, "precision": pobj.precision}
+        ftol = POLISH_FLOAT32_FTOL_REL if pobj is not full else None
+        make = lambda: _local_opt(optimizer.local_alg, space.k, pobj, POLISH_INITIAL_STEP, ftol)  # noqa: E731
+        _run_local(make, pobj, lobj.run_best_x, stage, deadline, running, lambda loss: loss <= pobj.best_loss)
         stages.append(stage)
+    if pobj is not full and pobj.best_x is not None:
+        full.value(pobj.best_x)  # the float32 polishes' best in float64, whatever budget is left
+        if not past_deadline():
+            stage = {"stage": "final polish", "algorithm": optimizer.local_alg, "dimensions": space.k,
+                     "samples": samples.n, "rgb": rgb, "precision": full.precision}
+            make = lambda: _local_opt(optimizer.local_alg, space.k, full, POLISH_INITIAL_STEP)  # noqa: E731
+            _run_local(make, full, pobj.best_x, stage, deadline, running, lambda loss: loss <= full.best_loss)
+            stages.append(stage)
     return _result(space, full, stages, total, t0, None, traces, objectives)
 
 

@@ -1,8 +1,9 @@
 """The fitting objective: a point of the parameter box -> loss, evaluated by the OpenCL kernels.
 
 The model is evaluated at the samples' directions by the same kernel that
-tabulates (float64 :class:`~kescl.cl.evaluate.DirectionEvaluator`: directions
-stay on the device, only the packed parameters go up per call). The objective
+tabulates (:class:`~kescl.cl.evaluate.DirectionEvaluator`: directions stay on
+the device, only the packed parameters go up per call), in float64 unless
+asked for float32 (the optimiser's polishes before its last: kescl.fit.free). The objective
 remembers the best point it has seen, so a stopped or failed optimiser still
 leaves a result, and a trace of (seconds, evaluations, best loss) for the
 run-time benchmarks.
@@ -25,15 +26,18 @@ FD_STEP = 1e-7     # forward-difference step in box units for gradient-based loc
 
 
 class Objective:
-    def __init__(self, space: ParameterSpace, samples: Samples, loss: Loss, clock=None, on_eval=None):
+    def __init__(self, space: ParameterSpace, samples: Samples, loss: Loss, clock=None, on_eval=None,
+                 double: bool = True):
         """``on_eval(objective)`` runs before each evaluation and may return the run's evaluation count
-        (for the trace, when several objectives share one fit) or raise nlopt.ForcedStop."""
+        (for the trace, when several objectives share one fit) or raise nlopt.ForcedStop.
+        ``double``: the kernel's precision (the loss is summed in float64 either way)."""
         from kescl.cl.evaluate import DirectionEvaluator
 
         self.space = space
         self.loss = loss.prepare(samples.value, samples.wi[:, 2])
-        self.evaluator = DirectionEvaluator(space.model_cls, samples.wi, samples.wo, double=True,
+        self.evaluator = DirectionEvaluator(space.model_cls, samples.wi, samples.wo, double=double,
                                             choices=space.fixed)
+        self.precision = "float64" if double else "float32"
         self.evaluations = 0
         self.best_loss = math.inf
         self.best_x: np.ndarray | None = None

@@ -28,8 +28,8 @@ CASES = [("ggx-aniso", None), ("ward-aniso", None), ("ashikhmin-shirley", None),
          ("kes-microfacet", "default"), ("kes-microfacet", "v-cavity"), ("kes-microfacet", "smith")]
 
 # Run in the tree under test. A held masking is fixed (--fix) in a tree whose fitter tries the
-# maskings (_choices_to_try), else set as the class's default (an older tree); the kernel is
-# built before the clock starts.
+# maskings (_choices_to_try), else set as the class's default (an older tree); the kernels (both
+# precisions) are built before the clock starts.
 CHILD = r"""
 import dataclasses, json, sys, time
 # kernels/ and examples/ from the tree under test: an editable install's finder would map the
@@ -52,7 +52,8 @@ if masking not in (None, "default"):
     if hasattr(fitter, "_choices_to_try"):
         fix = {"masking": masking}
 wi, wo = caps[-1].directions()
-evaluate(example_model(name), wi[:64], wo[:64])
+for precision in ("float64", "float32"):  # a tree's polishes may evaluate in float32
+    evaluate(example_model(name), wi[:64], wo[:64], precision)
 t0 = time.perf_counter()
 model, prov = fit_model(caps, name, progress=False, max_time=budget, **({"fix": fix} if fix else {}))
 wall = time.perf_counter() - t0

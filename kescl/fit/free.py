@@ -15,7 +15,8 @@ Stages (all in the unit box of :mod:`kescl.fit.space`):
    local algorithm starting with small steps, of the first start's result and
    of any later one that beats it on the stride, in float32 (POLISH_FLOAT32);
    then the best of them polished once more in float64, so the fit's loss and
-   parameters are float64's. Coarse to fine keeps most evaluations cheap. A misfitting model's optimum on a stride depends on
+   parameters are float64's. Coarse to fine keeps most evaluations cheap.
+   A misfitting model's optimum on a stride depends on
    the stride: for GGX on the 33,424-sample satin capture it lay 3-6 % of loss
    above the full optimum with 4096 samples and 0.3-0.5 % with 8192
    (measured), hence 8192, and the polish.
@@ -63,8 +64,9 @@ COARSE_FTOL_REL = 1e-4     # local stage on a stride: its optimum lies a few % o
 # (kes-microfacet's kernel on 33,540 samples: 1.2 ms against 2.4), within 1e-5 of float64 per
 # value. They stop at a relative change of POLISH_FLOAT32_FTOL_REL (rounding alone moves a float32
 # loss by ~1e-8-1e-7: LOCAL_FTOL_REL would chase it), and the last polish, float64 from their best
-# point, stops as every local run does. On the satin and dyed captures the fit's final loss lay
-# within 2e-6 (relative, above or below) of polishing in float64 throughout (BENCHMARKS.md).
+# point, stops as every local run does. On the satin and dyed captures every model's final loss lay
+# within 2e-5 (relative, above or below) of polishing in float64 throughout, the spread float64
+# fits show themselves when sums are reordered at 1e-16 (BENCHMARKS.md).
 POLISH_FLOAT32 = True
 POLISH_FLOAT32_FTOL_REL = 1e-7
 GLOBAL_EVALS_PER_DIM = 40

@@ -7,8 +7,8 @@ the other tree is the one this script belongs to. Each fit runs with the default
 (seed mode for the KES forms) in a fresh process per tree, the two trees alternating model by
 model so both see the same load on a shared machine; kes-microfacet runs as `kescl fit` runs it
 (masking "default": where the samples' theta_d spreads the fit tries every masking and keeps the
-lowest loss) and once per masking held with --fix masking=... (in a tree whose fits try the
-maskings; an older one gets it as the class default).
+lowest loss) and once per masking held (fit_model's fix={"masking": ...}, in a tree whose
+fits try the maskings; an older one gets it as the class default).
 Every fit gets a wall-clock budget (--budget): a fit stopped by it says so ("stopped": true),
 and its time is then a lower bound. One JSON line per fit, then one per model and masking
 with the before/after ratio and each tree's time as a multiple of its own ggx-aniso fit.
@@ -27,7 +27,7 @@ HERE = Path(__file__).resolve().parent.parent
 CASES = [("ggx-aniso", None), ("ward-aniso", None), ("ashikhmin-shirley", None), ("kes", None),
          ("kes-microfacet", "default"), ("kes-microfacet", "v-cavity"), ("kes-microfacet", "smith")]
 
-# Run in the tree under test. A held masking is fixed (--fix) in a tree whose fitter tries the
+# Run in the tree under test. A held masking is fixed (fix=) in a tree whose fitter tries the
 # maskings (_choices_to_try), else set as the class's default (an older tree); the kernels (both
 # precisions) are built before the clock starts.
 CHILD = r"""

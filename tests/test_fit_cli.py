@@ -15,6 +15,7 @@ from click.testing import CliRunner
 from kescl.capture import capture_sim, read_capture
 from kescl.capture.file import write_capture
 from kescl.cli import main
+from kescl.errors import KesclError
 from kescl.fit.batch import fit_options
 from kescl.models import load_model
 from test_fit_common import FULL_REDUCED_POSES, SPECULAR_POSES, fabric_capture
@@ -120,6 +121,28 @@ def test_fix_option_parsing(captures, tmp_path):
     bad = CliRunner().invoke(main, ["fit", str(spec), "--model", "ggx-aniso", "-o", str(tmp_path / "h.json"),
                                     "--fix", "eta"])
     assert bad.exit_code != 0 and "is not NAME=VALUE" in bad.stderr
+
+
+def test_fix_holds_a_choice_by_name(tmp_path):
+    """--fix masking=v-cavity holds kes-microfacet's masking (no choice tried, the file names it);
+    a choice that does not exist, or a model without one, is refused in one sentence."""
+    from kescl.cli.fit import _parse_fix, _choice_names
+
+    assert _parse_fix(["masking=v-cavity", "eta=1.5"], _choice_names()) == {"masking": "v-cavity", "eta": 1.5}
+    with pytest.raises(KesclError, match="not a number"):
+        _parse_fix(["eta=v-cavity"], _choice_names())
+    spec = tmp_path / "spec.capture"
+    capture_sim("specular", spec, seed=0)
+    out = tmp_path / "m.json"
+    run = kescl("fit", spec, "--model", "kes-microfacet", "--fix", "masking=v-cavity", "-o", out)
+    assert run.returncode == 0, run.stderr
+    fit = json.loads(out.read_text())
+    assert fit["params"]["masking"] == "v-cavity" and "masking" not in fit["provenance"]["fit"].get("held", {})
+    for args, message in ((("--model", "kes-microfacet", "--fix", "masking=lambertian"), "must be one of"),
+                          (("--model", "ggx-aniso", "--fix", "masking=smith"), "unknown parameter")):
+        bad = kescl("fit", spec, *args, "-o", tmp_path / "bad.json")
+        assert bad.returncode != 0 and message in bad.stderr and "Traceback" not in bad.stderr
+        assert not (tmp_path / "bad.json").exists()
 
 
 def test_cli_and_library_fit_options_agree():

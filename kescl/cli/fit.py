@@ -13,18 +13,23 @@ from kescl.errors import KesclError
 LOSS_CHOICES = ("log", "logrel", "l2", "rel", "cauchy", "huber")
 
 
-def _parse_fix(items) -> dict:
-    """NAME=VALUE pairs; VALUE a number or comma-separated numbers (RGB, a curve)."""
+def _parse_fix(items, choice_names=frozenset()) -> dict:
+    """NAME=VALUE pairs; VALUE a number or comma-separated numbers (RGB, a curve), or for a choice
+    parameter (``choice_names``, e.g. masking) the name of one of its choices (the model checks it)."""
     out = {}
     for item in items:
         name, sep, text = item.partition("=")
-        if not sep or not name.strip():
+        name = name.strip()
+        if not sep or not name:
             raise KesclError(f"--fix '{item}' is not NAME=VALUE (e.g. --fix eta=1.5 or --fix diffuse=0.3,0.04,0.05).")
+        if name in choice_names:
+            out[name] = text.strip()
+            continue
         try:
             values = [float(v) for v in text.split(",")]
         except ValueError:
             raise KesclError(f"--fix {name}: '{text}' is not a number or a comma-separated list of numbers.") from None
-        out[name.strip()] = values[0] if len(values) == 1 else values
+        out[name] = values[0] if len(values) == 1 else values
     return out
 
 
@@ -50,7 +55,8 @@ def fit_options(f):
         click.option("--rgb", type=click.Choice(["auto", "per-channel", "achromatic"]), default="auto",
                      show_default=True, help="RGB parameters per channel, or one grey value each."),
         click.option("--fix", "fix_items", multiple=True, metavar="NAME=VALUE",
-                     help="Hold a parameter at a value (repeatable)."),
+                     help="Hold a parameter at a value (repeatable), e.g. eta=1.5, diffuse=0.3,0.04,0.05 "
+                          "or masking=v-cavity."),
         click.option("--free", "free_names", multiple=True, metavar="NAME",
                      help="Also fit a parameter the schema holds fixed (repeatable), e.g. pole_cap."),
         click.option("--free-curves", is_flag=True, help="Free mode, KES models: fit the four curves too."),
@@ -62,10 +68,17 @@ def fit_options(f):
     return f
 
 
+def _choice_names() -> frozenset:
+    """The choice parameters of every model (--fix takes a choice's name for them)."""
+    from kescl.models import MODELS
+    return frozenset(c.name for cls in MODELS.values() for c in cls.choices)
+
+
 def _fit_kwargs(mode, optimizer, loss, rng_seed, starts, smooth, rgb, fix_items, free_names, free_curves,
                 max_time) -> dict:
     return {"mode": mode, "optimizer": optimizer, "loss": loss, "seed": rng_seed, "starts": starts,
-            "smooth": smooth, "rgb": rgb, "fix": _parse_fix(fix_items) or None, "free": list(free_names),
+            "smooth": smooth, "rgb": rgb, "fix": _parse_fix(fix_items, _choice_names()) or None,
+            "free": list(free_names),
             "free_curves": free_curves, "max_time": max_time}
 
 

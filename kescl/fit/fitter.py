@@ -154,6 +154,7 @@ class FitProblem:
     choose: dict | None = None           # choice name -> the values the fit tries (lowest loss kept)
     choices_held: dict | None = None     # choice name -> the value that holds and why
     curve_seed: SpecularSeed | None = None   # seed mode: what builds the curves, alternating or not
+    from_top: bool = False               # seed mode's alternation starts at the plane's largest diffuse
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
@@ -181,6 +182,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
     params = _start_params(cls, init, fix)
 
     seed_report = seed = curve_seed = None
+    from_top = False
     curve_names = tuple(cls.seed_curves)
     if seeded and (mode == "seed" or params[curve_names[0]] is None):
         try:
@@ -192,7 +194,8 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
             raise KesclError(f"free mode for {model_name} starts from curves it could not build ({exc}) "
                              f"Give a specular capture, or --init a model file.") from None
         alternate = mode == "seed" and cls.diffuse_param and cls.diffuse_param not in fix
-        if alternate and init is None:                  # from the top (see SEED_DIFFUSE_ROUNDS)
+        from_top = bool(alternate and init is None)      # from the top (see SEED_DIFFUSE_ROUNDS)
+        if from_top:
             _start_at_top_diffuse(cls, params, seed, fix)
         diffuse0 = float(np.mean(params[cls.diffuse_param])) if cls.diffuse_param else 0.0
         params.update(seed.curves(diffuse0, params))
@@ -225,7 +228,7 @@ def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | 
                          f"'{model_name}'; give more samples or --fix some parameters.")
     choose, choices_held = _choices_to_try(cls, samples, fix, params)
     return FitProblem(cls, mode, samples, params, free_names, held, fix, per_channel, loss, loss_fn, opt,
-                      seed_report, seed, choose, choices_held, curve_seed)
+                      seed_report, seed, choose, choices_held, curve_seed, from_top)
 
 
 def _trial_start(p: FitProblem, choice: dict) -> tuple[dict, SpecularSeed | None]:
@@ -236,7 +239,9 @@ def _trial_start(p: FitProblem, choice: dict) -> tuple[dict, SpecularSeed | None
     if cs is None or all(built_for[k] == v for k, v in choice.items()):
         return start, p.seed
     cs = SpecularSeed(p.samples, p.cls, cs.smooth, {**cs.choices, **choice})
-    start.update(cs.curves(float(np.mean(p.params[p.cls.diffuse_param])), start))
+    if p.from_top:  # this choice's own factor sets its own largest diffuse
+        _start_at_top_diffuse(p.cls, start, cs, p.fix)
+    start.update(cs.curves(float(np.mean(start[p.cls.diffuse_param])), start))
     return start, (cs if p.seed is not None else None)
 
 

@@ -144,7 +144,8 @@ def model_cases() -> list[Case]:
     for what, change in {
         "model as list": {"model": ["ggx-aniso"]}, "model as number": {"model": 5},
         "model unknown": {"model": "velvet"}, "format wrong": {"format": "kescl-table"},
-        "format as number": {"format": 1}, "version 2": {"version": 2}, "version true": {"version": True},
+        "format as number": {"format": 1}, "version 3": {"version": 3}, "version 0": {"version": 0},
+        "version true": {"version": True},
         "version as string": {"version": "1"}, "params as list": {"params": [0.2]},
         "params as string": {"params": "alpha_x=0.2"}, "provenance as string": {"provenance": "fit"},
         "unknown parameter": {"params": {**base["params"], "roughness": 0.2}},

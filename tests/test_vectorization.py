@@ -24,14 +24,23 @@ SCALAR = ("import sys\n"
           "from models_common import scalar_tables, variant_model\n")
 
 
-def assert_vectorises(script, tmp_path):
+def assert_vectorises(script, tmp_path, warm=None):
+    """``warm``: a script run first, without remarks, into the same PoCL cache, so the kernels it
+    builds are read from the cache (and remark nothing) when ``script`` runs."""
     env = {**os.environ, "POCL_VECTORIZER_REMARKS": "1", "POCL_CACHE_DIR": str(tmp_path)}
+    if warm is not None:
+        quiet = {k: v for k, v in env.items() if k != "POCL_VECTORIZER_REMARKS"}
+        pre = subprocess.run([sys.executable, "-c", warm], env=quiet, capture_output=True, text=True,
+                             timeout=300)
+        assert pre.returncode == 0, pre.stderr[-2000:]
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     remarks = out.stdout + out.stderr
     assert "vectorized loop" in remarks
-    assert "loop not vectorized" not in remarks, remarks[-3000:]
+    # a plain flag: pytest's rewritten `not in` diffs the whole compiler log, for minutes
+    scalar = [r for r in remarks.splitlines() if "loop not vectorized" in r]
+    assert not scalar, scalar[:5]
     return remarks
 
 
@@ -63,10 +72,14 @@ def test_grid_table_kernels_are_call_free(name, params, precision, tmp_path):
 
 @pytest.mark.parametrize("name, params", KES_GRID_VARIANTS)
 def test_scalar_table_kernel_vectorises(name, params, tmp_path):
-    """kescl_brdf of every KES program (what fits evaluate, and the tables' fallback)."""
-    assert_vectorises(SCALAR + "from kescl.tabulate import tabulate_iso\n"
-                      f"tabulate_iso(scalar_tables(variant_model('{name}', {params!r})), 1, "
-                      "shape=(8, 8, 16), show_progress=False)\n", tmp_path)
+    """kescl_brdf of every KES program (what fits evaluate, and the tables' fallback). A Smith
+    model's table B is made first, without remarks (``warm``): its sums kernel
+    (kernels/kes_backfacing.cl, float64 sums kept in order, which the loop vectoriser may not
+    reorder) is not a table kernel and runs once per distribution."""
+    model = SCALAR + f"model = scalar_tables(variant_model('{name}', {params!r}))\n"
+    assert_vectorises(model + "from kescl.tabulate import tabulate_iso\n"
+                      "tabulate_iso(model, 1, shape=(8, 8, 16), show_progress=False)\n", tmp_path,
+                      warm=model + "model.pack()\n")
 
 
 def test_anisotropic_table_kernel_vectorises(tmp_path):

@@ -464,25 +464,20 @@ def test_z_and_the_smith_table_split_at_the_leaf_are_the_plain_rule_sums():
         assert model.backfacing[i, j] == pytest.approx(np.sum(np.maximum(-(m @ w), 0.0) * d), rel=1e-12)
 
 
-def test_the_smith_tables_device_sums_are_their_numpy_twins():
-    """kes_backfacing_sums (OpenCL, float64) against backfacing_sums_reference, every block of a
-    narrow anisotropic lobe's split (rows starting at different table rows) and a broad one's."""
+def test_the_smith_tables_device_prefix_sums_are_the_direct_numpy_sum():
+    """kes_backfacing_prefix / kes_backfacing_table (OpenCL, float64, arcs of psi) against
+    backfacing_area_reference (every rule point for every table direction): a broad lobe with a
+    mild leaf, the narrow satin lobe (most rows reach few directions), and the satin with a
+    sharp leaf (c = 50, the prefix sums' differences taken across peaks 1e10 apart)."""
     from kescl.models import kes
 
-    for model in (model_from_dict({"model": "kes-microfacet", "params": broad_params()}),
-                  example_model("kes-microfacet")):
-        split = kes._LeafSplit(kes._distribution_key(model.params)[: len(kes.SHAPE_PARAMS)],
-                               2.0 * math.pi)
-        mass = split.plain * split.weight
-        rng = np.random.default_rng(5)
-        rows = np.sort(rng.choice(split.theta.size, 12, replace=False))
-        first = kes.MASK_NP * rng.integers(0, kes.MASK_NT - 1, rows.size)
-        groups = [(rows[first == lo], int(lo)) for lo in np.unique(first)]
-        starts = np.arange(0, split.psi.size, 16)
-        args = (np.sin(split.theta), np.cos(split.theta), split.psi, mass, starts, groups)
-        for got, want in zip(kes.backfacing_sums(*args), kes.backfacing_sums_reference(*args)):
-            assert got.shape == want.shape
-            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14 * want.max())
+    satin = example_model("kes-microfacet").with_params(masking="smith")
+    for model in (model_from_dict({"model": "kes-microfacet", "params": {
+                      **broad_params(), "correction_a": 1.5, "correction_b": 0.8, "correction_c": 6.0}}),
+                  satin, satin.with_params(correction_a=2.0, correction_b=1.3, correction_c=50.0)):
+        want = kes.backfacing_area_reference(model.params)
+        assert want.max() > 0.05 and np.count_nonzero(want) > 0.9 * want.size
+        np.testing.assert_allclose(model.backfacing, want, rtol=1e-12, atol=1e-14 * want.max())
 
 
 def test_the_smith_table_is_kept_while_only_diffuse_specular_and_eta_move():
@@ -490,31 +485,31 @@ def test_the_smith_table_is_kept_while_only_diffuse_specular_and_eta_move():
 
     model = model_from_dict({"model": "kes-microfacet", "params": {**broad_params(), "correction_a": 0.5}})
     model.pack()
-    tables, leafless = kes._backfacing_table.cache_info().misses, kes._backfacing_split.cache_info().misses
+    tables, rules = kes._backfacing_table.cache_info().misses, kes._backfacing_rule.cache_info().misses
     moved = model.with_params(diffuse=[0.1, 0.2, 0.3], specular=[0.5, 0.4, 0.3], eta=2.0)
     np.testing.assert_array_equal(moved.pack()[-model.backfacing.size:], model.backfacing.ravel())
     assert kes._backfacing_table.cache_info().misses == tables
-    # new four-leaf parameters: a new table, from the same leafless sums
+    # new four-leaf parameters: a new table, on the rule kept on the device
     leaf = model.with_params(correction_a=2.0, correction_b=1.5, correction_c=9.0)
     assert not np.array_equal(leaf.backfacing, model.backfacing)
     assert kes._backfacing_table.cache_info().misses == tables + 1
-    assert kes._backfacing_split.cache_info().misses == leafless
+    assert kes._backfacing_rule.cache_info().misses == rules
 
 
-def test_a_smith_table_moving_a_and_b_alone_reuses_the_class_sums_and_equals_a_fresh_one():
+def test_a_smith_table_on_a_kept_rule_equals_one_on_a_fresh_rule():
+    """The device buffers a rule keeps (prefix sums, leaf weights) are rewritten by every table:
+    a table made after others on the same rule is the one a fresh rule gives, bit for bit."""
     from kescl.models import kes
 
     model = model_from_dict({"model": "kes-microfacet", "params": {
         **broad_params(), "correction_a": 0.5, "correction_b": 0.8, "correction_c": 4.0}})
     model.backfacing
-    contractions = kes._leaf_rows.cache_info().misses
-    moved = model.with_params(correction_a=1.5, correction_b=1.3)
+    moved = model.with_params(correction_a=1.5, correction_b=1.3, correction_c=7.0)
     table = moved.backfacing
-    assert kes._leaf_rows.cache_info().misses == contractions   # c unchanged: the class sums kept
-    for cache in (kes._backfacing_table, kes._leaf_sum, kes._leaf_rows):
+    for cache in (kes._backfacing_table, kes._backfacing_rule):
         cache.cache_clear()
     fresh = model_from_dict({"model": "kes-microfacet", "params": moved.to_dict()["params"]}).backfacing
-    np.testing.assert_allclose(table, fresh, rtol=1e-14, atol=0.0)
+    np.testing.assert_array_equal(table, fresh)
     assert not np.allclose(table, model.backfacing, rtol=1e-3)
 
 

@@ -73,9 +73,9 @@ def test_grid_table_kernels_are_call_free(name, params, precision, tmp_path):
 @pytest.mark.parametrize("name, params", KES_GRID_VARIANTS)
 def test_scalar_table_kernel_vectorises(name, params, tmp_path):
     """kescl_brdf of every KES program (what fits evaluate, and the tables' fallback). A Smith
-    model's table B is made first, without remarks (``warm``): its sums kernel
-    (kernels/kes_backfacing.cl, float64 sums kept in order, which the loop vectoriser may not
-    reorder) is not a table kernel and runs once per distribution."""
+    model's table B is made first, without remarks (``warm``): its kernels
+    (kernels/kes_backfacing.cl, float64 prefix sums, a loop-carried dependence the vectoriser
+    may not reorder) are not table kernels and run once per distribution."""
     model = SCALAR + f"model = scalar_tables(variant_model('{name}', {params!r}))\n"
     assert_vectorises(model + "from kescl.tabulate import tabulate_iso\n"
                       "tabulate_iso(model, 1, shape=(8, 8, 16), show_progress=False)\n", tmp_path,

@@ -424,117 +424,117 @@ def _mask_directions() -> np.ndarray:
                     -1).reshape(-1, 3)
 
 
-@lru_cache(maxsize=2)  # ~70 MB each for a 126 x 960 rule
-def _backfacing_split(shape_key: tuple) -> tuple:
-    """The Smith table's sums over the rule (full turn of psi) without the leaf factor:
-    B0(w) = sum over m of max(-w.m, 0) rho0(m) dm, and per theta_h row the same sum over the
-    psi points where |sin 4 psi| takes its j-th value (the rule repeats itself in every octant,
-    mirrored, so there are few), which the leaf factor weights by g(theta) a |sin 4 psi_j|^c.
-    A facet at theta_h faces away from w only if cos theta_w < sin theta_h, so each row's sums
-    start at the first table row it reaches; rows are grouped by that start (ends of blocks).
-    The sums (126 rows x 960 psi points x 1,104 directions) run on the OpenCL device:
-    :func:`backfacing_sums` (its NumPy twin took 1-2 s, and seed mode's Smith factor builds a
-    split per curve round)."""
-    split = _LeafSplit(shape_key, 2.0 * math.pi)
-    mass = split.plain * split.weight                                       # (theta, psi)
-    # points that together hold under 1e-14 of the leafless mass cannot matter (B <= that mass, and
-    # the leaf factor is at most 21); rows holding none of it are skipped, most of a narrow lobe's
-    mass = np.where(mass > 1e-14 * mass.sum() / mass.size, mass, 0.0)
-    st, ct = np.sin(split.theta), np.cos(split.theta)
-    rows = np.nonzero(mass.any(axis=1) & (st > 0.0))[0]
-    values, inverse = np.unique(np.round(split.sin4, 12), return_inverse=True)
-    order = np.argsort(inverse, kind="stable")
-    starts = np.searchsorted(inverse[order], np.arange(values.size))
-    sin4 = np.array([split.sin4[inverse == j].mean() for j in range(values.size)])
-    first = MASK_NP * np.argmax(np.linspace(1.0, 0.0, MASK_NT)[None, :] < st[rows, None], axis=1)
-    groups = [(rows[first == lo], int(lo)) for lo in np.unique(first)]
-    parts = backfacing_sums(st, ct, split.psi[order], mass[:, order], starts, groups)
-    plain = np.zeros(MASK_NT * MASK_NP)
-    blocks = []                                          # (rows, first table index, sums)
-    for (group, lo), part in zip(groups, parts):
-        plain[lo:] += part.sum(axis=(0, 2))
-        blocks.append((group, lo, part))
-    return split, blocks, plain, sin4
+class _BackfacingRule:
+    """The Smith table's rule for one distribution shape (curves, step, pole cap, tail): a full
+    turn of psi (Z's half-turn rule and its copy turned by pi), its leafless mass rho0 dm per
+    point, and per (row, table direction) the arc of psi points whose facets face away from the
+    direction (:func:`_backfacing_arcs`), all on the OpenCL device once. A table for given four-leaf parameters then costs two small
+    launches (kernels/kes_backfacing.cl): prefix sums over psi per row, arc sums per direction.
 
+    The arcs: -w.m > 0 exactly where cos(psi - phi_w - pi) > kappa = cos theta_w cos theta_r /
+    (sin theta_w sin theta_r), an arc of half-width arccos(kappa) (none where kappa >= 1: a
+    facet at theta_r faces away from w only if theta_r + theta_w > 90 degrees). A point the
+    arccos's rounding puts on the wrong side has -w.m within a few ulps of 0, so the sums do
+    not see it. Rows holding none of the leafless mass (points under 1e-14 of its mean, which
+    B cannot notice: the leaf factor is at most 21) are left out; most of a narrow lobe's are.
+    """
 
-def backfacing_sums_reference(st, ct, psi, mass, starts, groups) -> list[np.ndarray]:
-    """Per block (rows, lo) of :func:`_backfacing_split`, the sums (rows, table directions from lo,
-    psi classes) of max(-w.m, 0) mass over each class (contiguous from ``starts``); float64 NumPy."""
-    w = -_mask_directions()
-    cp, sp = np.cos(psi), np.sin(psi)
-    parts = []
-    for group, lo in groups:
-        part = np.empty((group.size, w.shape[0] - lo, starts.size))
-        back = np.empty((w.shape[0] - lo, cp.size))
-        for k, r in enumerate(group):
-            m = np.stack([st[r] * cp, st[r] * sp, np.full_like(cp, ct[r])])      # (3, psi)
-            np.matmul(w[lo:], m, out=back)                                       # -w.m
-            np.maximum(back, 0.0, out=back)
-            np.multiply(back, mass[r], out=back)
-            part[k] = np.add.reduceat(back, starts, axis=1)
-        parts.append(part)
-    return parts
+    def __init__(self, shape_key: tuple):
+        import pyopencl as cl
 
+        from kescl.cl.context import build_program, get_context
 
-def backfacing_sums(st, ct, psi, mass, starts, groups) -> list[np.ndarray]:
-    """:func:`backfacing_sums_reference` by the OpenCL kernel kes_backfacing_sums (float64)."""
-    import pyopencl as cl
+        # Z's half-turn rule and its copy turned by pi (rho is pi-periodic; max(-w.m, 0) is not):
+        # Z and B share one evaluation of rho per distribution shape
+        self.split = split = _z_split(shape_key)[0]
+        psi = np.concatenate([split.psi, split.psi + math.pi])
+        self.sin4 = np.tile(split.sin4, 2)
+        mass = np.tile(split.plain * split.weight, 2)                           # (theta, psi)
+        mass = np.where(mass > 1e-14 * mass.sum() / mass.size, mass, 0.0)
+        st, ct = np.sin(split.theta), np.cos(split.theta)
+        self.rows = rows = np.nonzero(mass.any(axis=1) & (st > 0.0))[0]
+        w = _mask_directions()
+        arcs = _backfacing_arcs(split.theta.tobytes(), psi.tobytes())[rows]
+        ctx, mf = get_context(), cl.mem_flags
+        up = lambda a, t=np.float64: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
+                                               hostbuf=np.ascontiguousarray(a, dtype=t))
+        self.n_psi = psi.size
+        self.mass, self.cp, self.sp = up(mass[rows]), up(np.cos(psi)), up(np.sin(psi))
+        self.dirs, self.trig = up(w), up(np.stack([st[rows], ct[rows]], axis=1))
+        self.arcs = up(arcs, np.int32)
+        self.q = cl.Buffer(ctx, mf.READ_WRITE, rows.size * 3 * (psi.size + 1) * 8)
+        self.h, self.g = cl.Buffer(ctx, mf.READ_ONLY, psi.size * 8), cl.Buffer(ctx, mf.READ_ONLY, rows.size * 8)
+        self.out = cl.Buffer(ctx, mf.WRITE_ONLY, w.shape[0] * 8)
+        program = build_program(("kes_backfacing.cl",), True)
+        self.prefix = cl.Kernel(program, "kes_backfacing_prefix")
+        self.prefix.set_args(self.mass, self.cp, self.sp, self.h, self.g, np.int32(psi.size), self.q)
+        self.table = cl.Kernel(program, "kes_backfacing_table")
+        self.table.set_args(self.dirs, self.trig, self.arcs, self.q, np.int32(rows.size), np.int32(psi.size),
+                            self.out)
 
-    from kescl.cl.context import build_program, get_context, get_queue
+    def sums(self, cv: KesCurves) -> np.ndarray:
+        """(MASK_NT * MASK_NP,) B before normalisation: the rule's sum of max(-w.m, 0) rho dm."""
+        import pyopencl as cl
 
-    ctx, q, mf = get_context(), get_queue(), cl.mem_flags
-    up = lambda a, t=np.float64: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
-                                           hostbuf=np.ascontiguousarray(a, dtype=t))
-    kernel = cl.Kernel(build_program(("kes_backfacing.cl",), True), "kes_backfacing_sums")
-    dirs, n_dirs = up(_mask_directions()), MASK_NT * MASK_NP
-    trig, cp, sp = up(np.stack([st, ct], axis=1)), up(np.cos(psi)), up(np.sin(psi))
-    mbuf, bounds = up(mass), up(np.append(starts, psi.size), np.int32)
-    parts = []
-    for group, lo in groups:
-        part = np.empty((group.size, n_dirs - lo, starts.size))
-        out = cl.Buffer(ctx, mf.WRITE_ONLY, part.nbytes)
-        # one work-group shape for every block (lo and n_dirs are whole table rows of MASK_NP):
-        # PoCL compiles a kernel per work-group shape, and left to choose it picks one per block
-        kernel(q, (n_dirs - lo, group.size), (MASK_NP, 1), dirs, trig, cp, sp, mbuf, bounds, up(group, np.int32),
-               np.int32(lo), np.int32(psi.size), np.int32(starts.size), out)
-        parts.append((part, out))
-    for part, out in parts:
-        cl.enqueue_copy(q, part, out)
-    return [part for part, _ in parts]
+        from kescl.cl.context import get_queue
+
+        q = get_queue()
+        # h and g stay referenced until the blocking read below, which follows their writes
+        h = self.sin4 ** cv.c
+        g = cv.a * self.split.g(cv)[self.rows] if cv.a != 0.0 else np.zeros(self.rows.size)
+        cl.enqueue_copy(q, self.h, h, is_blocking=False)
+        cl.enqueue_copy(q, self.g, g, is_blocking=False)
+        cl.enqueue_nd_range_kernel(q, self.prefix, (self.rows.size,), None)
+        cl.enqueue_nd_range_kernel(q, self.table, (MASK_NT * MASK_NP,), None)
+        out = np.empty(MASK_NT * MASK_NP)
+        cl.enqueue_copy(q, out, self.out)  # blocking: after the writes, in queue order
+        return out
 
 
 @lru_cache(maxsize=8)
-def _leaf_rows(shape_key: tuple, c: float) -> list[np.ndarray]:
-    """Per block of the split, its rows' sums over the psi classes weighted by |sin 4 psi_j|^c:
-    the part of the leaf's table that depends on c alone (b moves only the rows' weights g)."""
-    _split, blocks, _plain, sin4 = _backfacing_split(shape_key)
-    h = sin4 ** c
-    return [np.einsum("rwj,j->rw", part, h) for _, _, part in blocks]  # einsum, not BLAS: as Z
+def _backfacing_arcs(theta: bytes, psi: bytes) -> np.ndarray:
+    """(theta rows, table directions, 2) int32: per row and direction, the first and end index of
+    the psi points (sorted, a full turn) whose facets face away from the direction (both 0 where
+    none does). Kept by the rows alone: seed mode's rounds of curves share one theta rule."""
+    th, ps = np.frombuffer(theta), np.frombuffer(psi)
+    st, ct = np.sin(th), np.cos(th)
+    w = _mask_directions()
+    sw = np.hypot(w[:, 0], w[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = (w[None, :, 2] * ct[:, None]) / (sw[None, :] * st[:, None])   # (rows, W)
+    reach = (sw[None, :] > 0.0) & (st[:, None] > 0.0) & (kappa < 1.0)
+    half = np.arccos(np.clip(np.where(reach, kappa, 1.0), -1.0, 1.0))
+    centre = np.mod(np.arctan2(w[:, 1], w[:, 0]) + math.pi, 2.0 * math.pi)[None, :]
+    first = np.searchsorted(ps, np.mod(centre - half, 2.0 * math.pi), side="right")  # strictly inside
+    end = np.searchsorted(ps, np.mod(centre + half, 2.0 * math.pi), side="left")
+    return np.where(reach[..., None], np.stack([first, end], -1), 0).astype(np.int32)
 
 
-@lru_cache(maxsize=16)
-def _leaf_sum(shape_key: tuple, c: float, g: bytes) -> np.ndarray:
-    """The leaf factor's share of the table without a: sum over rows r and classes j of
-    g[r] |sin 4 psi_j|^c part[r, w, j] (g, from the curves and b, as float64 bytes)."""
-    _split, blocks, _plain, _sin4 = _backfacing_split(shape_key)
-    weight, out = np.frombuffer(g), np.zeros(MASK_NT * MASK_NP)
-    for (group, lo, _), rows in zip(blocks, _leaf_rows(shape_key, c)):
-        out[lo:] += np.einsum("r,rw->w", weight[group], rows)
-    return out
+@lru_cache(maxsize=4)
+def _backfacing_rule(shape_key: tuple) -> _BackfacingRule:
+    return _BackfacingRule(shape_key)
+
+
+def backfacing_area_reference(params: dict) -> np.ndarray:
+    """:func:`backfacing_area` by the direct float64 NumPy sum over the same rule (the tests'
+    twin of the device's prefix sums): every point, every direction, no arcs."""
+    cv = curves_of(params)
+    T, P, W = hemisphere_rule(cv, 2.0 * math.pi)
+    st = np.sin(T)
+    x, y = st * np.cos(P), st * np.sin(P)
+    m = np.stack(np.broadcast_arrays(x, y, np.cos(T)), -1).reshape(-1, 3)
+    d = (cv.rho_at(T, x, y) * W).ravel() / normalisation(params)
+    out = np.array([np.sum(np.maximum(-(m @ w), 0.0) * d) for w in _mask_directions()])
+    out = out.reshape(MASK_NT, MASK_NP)
+    out[0] = 0.0
+    return np.concatenate([out, out[:, :1]], axis=1)
 
 
 @lru_cache(maxsize=256)
 def _backfacing_table(key: tuple) -> np.ndarray:
-    # Like Z, once per distribution (it depends on nothing else), by the same rule over the full
-    # turn of psi (max(-w.m, 0) is not pi-periodic), with D normalised by the cached Z; a fit that
-    # moves only a, b and c reuses the leafless sums, one that moves a alone or a and b the sums
-    # over the psi classes too (the contraction over the classes reads all 30 MB of the split).
-    cv = _curves(key)
-    shape_key = key[: len(SHAPE_PARAMS)]
-    split, _blocks, plain, _sin4 = _backfacing_split(shape_key)
-    out = plain.copy()
-    if cv.a != 0.0:
-        out += cv.a * _leaf_sum(shape_key, float(cv.c), split.g(cv).tobytes())
+    # Like Z, once per distribution (it depends on nothing else), with D normalised by the
+    # cached Z; a fit that moves only a, b and c keeps the rule (_BackfacingRule) on the device.
+    out = _backfacing_rule(key[: len(SHAPE_PARAMS)]).sums(_curves(key))
     out = out.reshape(MASK_NT, MASK_NP) / _normalisation(key)
     out[0] = 0.0  # the normal sees no back-facing facet
     return np.concatenate([out, out[:, :1]], axis=1)  # wrap column: phi = pi is phi = 0

@@ -191,6 +191,22 @@ def test_seed_mode_recovers_the_four_leaf_correction_within_1_percent_at_1_perce
     np.testing.assert_allclose(model.params["diffuse"], COLOURED, rtol=0.02)
 
 
+def test_a_first_round_started_at_the_top_is_known_by_its_flag_not_by_two_reads_of_the_top():
+    """Where the first round, started at the plane's top, fits more diffuse than that, the diffuse is
+    held there (formats/losses.md). The top read again after the round comes, with Smith's factor,
+    from another fixed point of curves and factor and differs in the last digits: comparing the two
+    decided between holding and halving, and on a 33,540-sample satin capture the two branches
+    ended 3.7x apart in loss, by rounding alone. The round says it started at the top."""
+    from kescl.fit.fitter import _next_diffuse
+
+    top = 0.015593126359980822
+    first = {"curves_built_at_diffuse": top, "fitted_diffuse": 0.0326, "loss": 8.8e-4, "at_top": True}
+    for reread in (top * (1.0 - 4e-16), top, top * (1.0 + 4e-16), top * (1.0 + 1e-6)):
+        assert _next_diffuse([first], reread) is None
+    # a first round that wanted less diffuse steps down, wherever the top is read
+    assert 0.0 < _next_diffuse([{**first, "fitted_diffuse": 0.004}], top * (1.0 + 1e-6)) < top
+
+
 @pytest.mark.parametrize("masking", ["smith", "v-cavity"])
 def test_the_fit_chooses_the_masking_where_theta_d_spreads_and_recovers_the_four_leaf(masking):
     """A kes-microfacet truth with a = 4, b = 0.9, c = 50 and a dark diffuse, noise-free, specular

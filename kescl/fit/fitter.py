@@ -46,7 +46,7 @@ def _next_diffuse(rounds: list[dict], top: float) -> float | None:
     """
     ds = [r["curves_built_at_diffuse"] for r in rounds]
     hs = [r["fitted_diffuse"] - r["curves_built_at_diffuse"] for r in rounds]
-    if ds[-1] >= top and hs[-1] >= 0.0:
+    if (rounds[-1].get("at_top") or ds[-1] >= top) and hs[-1] >= 0.0:
         return None
     hi = min([d for d, h in zip(ds, hs) if h < 0], default=max(ds))      # g(d) < d: the root lies below
     lo = max([d for d, h in zip(ds, hs) if h >= 0 and d < hi], default=0.0)  # g(0) >= 0 always
@@ -262,6 +262,11 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
         fitted = float(np.mean(result["params"][p.cls.diffuse_param]))
         rounds.append({"curves_built_at_diffuse": built_at, "fitted_diffuse": fitted,
                        "loss": result["loss"]})
+        if r == 0 and p.from_top:
+            # Started at the top: said so, not re-derived (the top read again after this round
+            # comes from another fixed point of Smith's factor, equal to ~1e-6, and which side
+            # of it the start fell decided the branch: a 3.7x different loss on the satin)
+            rounds[-1]["at_top"] = True
         if (abs(fitted - built_at) <= SEED_DIFFUSE_TOL or r + 1 == SEED_DIFFUSE_ROUNDS
                 or (max_time is not None and time.perf_counter() - t0 > max_time)):
             break                                   # the result's curves are those built at built_at

@@ -342,3 +342,27 @@ def test_float32_polishes_then_a_float64_one_end_at_the_float64_polish_loss(name
     assert r32["loss"] == pytest.approx(r64["loss"], rel=1e-5)
     space = ParameterSpace(prep.cls, r32["params"], [], True)
     assert Objective(space, prep.samples, prep.loss).value(np.zeros(0)) == pytest.approx(r32["loss"], rel=1e-13)
+
+
+def test_a_default_kes_microfacet_fit_polishes_in_float64_only_the_fit_it_keeps(monkeypatch):
+    """Where theta_d spreads, both maskings are fitted, each through its seed rounds; they are
+    compared by the float64 loss of their float32-polished best, and one float64 polish follows,
+    of the masking kept (there was one per round and per masking: a third to half of the default
+    fit's time on a 33,540-sample capture). The loss written is the float64 objective's at the
+    parameters written, and the lowest of the choices'."""
+    monkeypatch.setattr(free_mode, "GLOBAL_SAMPLES", 256)
+    monkeypatch.setattr(free_mode, "LOCAL_SAMPLES", 512)   # so the polishes run, on 2,814 samples
+    caps = [fabric_capture(SPECULAR_POSES), fabric_capture(HALF_PLAN, noise=0.01, seed=6)]
+    model, prov = fit_model(caps, "kes-microfacet", progress=False)
+    fit = prov["fit"]
+    assert {c["masking"] for c in fit["choices"]} == {"smith", "v-cavity"}
+    assert any(s["stage"].startswith("polish") and s["masking"] != model.params["masking"]
+               for s in fit["stages"])                 # the other masking was polished in float32
+    finals = [s for s in fit["stages"] if s["stage"] == "final polish"]
+    assert len(finals) == 1
+    assert finals[0]["masking"] == model.params["masking"] and finals[0]["precision"] == "float64"
+    assert fit["loss"]["value"] == min(c["loss"] for c in fit["choices"])
+    prep = prepare_fit(caps, "kes-microfacet")
+    space = ParameterSpace(type(model), model.params, [], True)
+    assert Objective(space, prep.samples, prep.loss).value(np.zeros(0)) == pytest.approx(fit["loss"]["value"],
+                                                                                         rel=1e-13)

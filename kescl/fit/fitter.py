@@ -247,13 +247,20 @@ def _trial_start(p: FitProblem, choice: dict) -> tuple[dict, SpecularSeed | None
 
 def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
                      spec: SpecularSeed | None) -> dict:
-    """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one."""
+    """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one.
+
+    Without the final float64 polish (``pending_polish`` in the result: :func:`_polish_kept`): the
+    rounds and the choices compare float32-polished fits by their float64 loss, and only the fit
+    kept is polished in float64 (each was polished once per round and per choice: a third to half
+    of a default kes-microfacet fit's time on a 33,540-sample capture went to polishes not kept).
+    """
     opt, rounds, evaluations, refused, stages = p.optimizer, [], 0, 0, []
     built_at = float(np.mean(params[p.cls.diffuse_param])) if spec is not None else None
+    free = p.free
     for r in range(SEED_DIFFUSE_ROUNDS if spec is not None else 1):
         result = free_mode.optimise(p.cls, params, p.free, p.samples, p.loss, opt, seed=seed,
                                     rgb_per_channel=p.per_channel, max_time=max_time,  # since t0
-                                    on_eval=lambda n: bar.update(1), t0=t0)
+                                    on_eval=lambda n: bar.update(1), t0=t0, final_polish=False)
         evaluations += result["evaluations"]
         refused += result["refused"]
         stages += [{**st, "round": r + 1} for st in result["stages"]] if spec is not None else result["stages"]
@@ -280,7 +287,8 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
             result = free_mode.optimise(p.cls, held, rest, p.samples, p.loss,
                                         free_mode.Optimizer(None, opt.local_alg, 1), seed=seed,
                                         rgb_per_channel=p.per_channel, max_time=max_time,
-                                        on_eval=lambda n: bar.update(1), t0=t0)
+                                        on_eval=lambda n: bar.update(1), t0=t0, final_polish=False)
+            free = rest
             evaluations += result["evaluations"]
             refused += result["refused"]
             stages += [{**st, "round": r + 1, "diffuse_held": True} for st in result["stages"]]
@@ -293,7 +301,24 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
         params = {**result["params"], **spec.curves(built_at, result["params"])}
         opt = free_mode.Optimizer(None, opt.local_alg, 1)   # the basin is found: polish from there
     return {"result": result, "rounds": rounds, "built_at": built_at, "evaluations": evaluations,
-            "refused": refused, "stages": stages}
+            "refused": refused, "stages": stages, "free": free}
+
+
+def _polish_kept(p: FitProblem, run: dict, label: dict, bar, max_time, t0) -> None:
+    """The float64 polish :func:`_optimise_rounds` left out, of the fit kept (in place)."""
+    result = run["result"]
+    if not result.get("pending_polish"):
+        return
+    polished = free_mode.polish(p.cls, result["params"], run["free"], p.samples, p.loss, p.optimizer,
+                                rgb_per_channel=p.per_channel, max_time=max_time,
+                                on_eval=lambda n: bar.update(1), t0=t0)
+    run["evaluations"] += polished["evaluations"]
+    run["refused"] += polished["refused"]
+    run["stages"] += [{**st, **label} for st in polished["stages"]]
+    if polished["loss"] <= result["loss"]:
+        run["result"] = {**result, "params": polished["params"], "loss": polished["loss"]}
+    if run["rounds"]:
+        run["rounds"][-1]["loss"] = run["result"]["loss"]
 
 
 def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time: float | None = None,
@@ -314,6 +339,9 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
             tried.append((choice, run, spec))
             if best is None or run["result"]["loss"] < best[1]["result"]["loss"]:
                 best = tried[-1]
+        last = best[1]["stages"][-1] if best[1]["stages"] else {}
+        _polish_kept(p, best[1], {k: last[k] for k in ("round", "diffuse_held") if k in last},
+                     bar, max_time, t0)
     finally:
         bar.close()
     run, spec = best[1], best[2]

@@ -15,7 +15,9 @@ Stages (all in the unit box of :mod:`kescl.fit.space`):
    local algorithm starting with small steps, of the first start's result and
    of any later one that beats it on the stride, in float32 (POLISH_FLOAT32);
    then the best of them polished once more in float64, so the fit's loss and
-   parameters are float64's. Coarse to fine keeps most evaluations cheap.
+   parameters are float64's (a caller comparing several fits asks for none,
+   ``final_polish=False``, and polishes the one it keeps: :func:`polish`).
+   Coarse to fine keeps most evaluations cheap.
    A misfitting model's optimum on a stride depends on
    the stride: for GGX on the 33,424-sample satin capture it lay 3-6 % of loss
    above the full optimum with 4096 samples and 0.3-0.5 % with 8192
@@ -184,31 +186,59 @@ def _local_opt(alg: str, k: int, objective, initial_step: float | None = None, f
     return opt
 
 
+class _Run:
+    """One call's clock, budget and evaluation count, shared by its objectives."""
+
+    def __init__(self, max_time: float | None, on_eval, t0: float | None):
+        self.t0 = time.perf_counter() if t0 is None else t0
+        self.deadline = None if max_time is None else self.t0 + max_time
+        self.total = {"evaluations": 0}
+        self.running: list = []  # the nlopt.opt now optimising
+        self.on_eval = on_eval
+
+    def past_deadline(self) -> bool:
+        return self.deadline is not None and time.perf_counter() > self.deadline
+
+    def watch(self, obj):
+        self.total["evaluations"] += 1
+        if self.on_eval is not None:
+            self.on_eval(self.total["evaluations"])
+        # Past the budget: ask nlopt to stop (raising from the objective is not safe in every
+        # algorithm: CRS2 keeps calling with the exception pending).
+        if self.running and self.past_deadline():
+            self.running[-1].force_stop()
+        return self.total["evaluations"]
+
+
+def _final_polish(run: _Run, space, full: Objective, x0, optimizer: Optimizer, stages: list, rgb: str,
+                  n_samples: int) -> None:
+    full.value(x0)  # the float32 polishes' best in float64, whatever budget is left
+    if run.past_deadline():
+        return
+    stage = {"stage": "final polish", "algorithm": optimizer.local_alg, "dimensions": space.k,
+             "samples": n_samples, "rgb": rgb, "precision": full.precision}
+    make = lambda: _local_opt(optimizer.local_alg, space.k, full, POLISH_INITIAL_STEP)  # noqa: E731
+    _run_local(make, full, x0, stage, run.deadline, run.running, lambda loss: loss <= full.best_loss)
+    stages.append(stage)
+
+
 def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Loss, optimizer: Optimizer,
              seed: int = 0, rgb_per_channel: bool = True, max_time: float | None = None,
-             on_eval=None, t0: float | None = None) -> dict:
+             on_eval=None, t0: float | None = None, final_polish: bool = True) -> dict:
     """Minimise ``loss`` over the ``free`` parameters from ``start``; returns the best parameters and a record.
 
     ``t0`` (a time.perf_counter() value) is the clock of the trace, by default now.
+    ``final_polish=False`` leaves out stage 3's float64 polish: the result is the float32 polishes'
+    best point with its float64 loss, and ``pending_polish`` says a float64 polish
+    (:func:`polish`) would follow, for a caller that compares several fits and polishes the one
+    it keeps.
     """
-    t0 = time.perf_counter() if t0 is None else t0
-    deadline = None if max_time is None else t0 + max_time
+    run = _Run(max_time, on_eval, t0)
+    t0, deadline, running, total = run.t0, run.deadline, run.running, run.total
+    past_deadline, watch = run.past_deadline, run.watch
     rng = np.random.default_rng(seed)
     nlopt.srand(seed)
     stages = []
-    total = {"evaluations": 0}
-    running: list = []  # the nlopt.opt now optimising
-    past_deadline = lambda: deadline is not None and time.perf_counter() > deadline  # noqa: E731
-
-    def watch(obj):
-        total["evaluations"] += 1
-        if on_eval is not None:
-            on_eval(total["evaluations"])
-        # Past the budget: ask nlopt to stop (raising from the objective is not safe in every
-        # algorithm: CRS2 keeps calling with the exception pending).
-        if running and past_deadline():
-            running[-1].force_stop()
-        return total["evaluations"]
 
     space = ParameterSpace(model_cls, start, free, rgb_per_channel)
     full = Objective(space, samples, loss, clock=t0, on_eval=watch)
@@ -297,15 +327,33 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
         make = lambda: _local_opt(optimizer.local_alg, space.k, pobj, POLISH_INITIAL_STEP, ftol)  # noqa: E731
         _run_local(make, pobj, lobj.run_best_x, stage, deadline, running, lambda loss: loss <= pobj.best_loss)
         stages.append(stage)
+    pending = False
     if pobj is not full and pobj.best_x is not None:
-        full.value(pobj.best_x)  # the float32 polishes' best in float64, whatever budget is left
-        if not past_deadline():
-            stage = {"stage": "final polish", "algorithm": optimizer.local_alg, "dimensions": space.k,
-                     "samples": samples.n, "rgb": rgb, "precision": full.precision}
-            make = lambda: _local_opt(optimizer.local_alg, space.k, full, POLISH_INITIAL_STEP)  # noqa: E731
-            _run_local(make, full, pobj.best_x, stage, deadline, running, lambda loss: loss <= full.best_loss)
-            stages.append(stage)
-    return _result(space, full, stages, total, t0, None, traces, objectives)
+        if final_polish:
+            _final_polish(run, space, full, pobj.best_x, optimizer, stages, rgb, samples.n)
+        else:
+            full.value(pobj.best_x)  # its float64 loss, the result's
+            pending = not past_deadline()
+    result = _result(space, full, stages, total, t0, None, traces, objectives)
+    result["pending_polish"] = pending
+    return result
+
+
+def polish(model_cls, start: dict, free: list[str], samples: Samples, loss: Loss, optimizer: Optimizer,
+           rgb_per_channel: bool = True, max_time: float | None = None, on_eval=None,
+           t0: float | None = None) -> dict:
+    """Stage 3's float64 polish alone, on every sample from ``start`` (a result :func:`optimise` left
+    with ``pending_polish``); the same record as optimise's."""
+    run = _Run(max_time, on_eval, t0)
+    space = ParameterSpace(model_cls, start, free, rgb_per_channel)
+    full = Objective(space, samples, loss, clock=run.t0, on_eval=run.watch)
+    stages: list = []
+    if space.k == 0:
+        full.value(np.zeros(0))
+    else:
+        _final_polish(run, space, full, space.encode(start), optimizer, stages,
+                      "per channel" if rgb_per_channel else "achromatic", samples.n)
+    return _result(space, full, stages, run.total, run.t0, None)
 
 
 def _best_so_far(traces) -> list[tuple[float, int, float]]:

@@ -9,7 +9,7 @@ import pytest
 
 from kescl.capture.file import import_csv
 from kescl.errors import KesclError
-from kescl.fit import fit_model
+from kescl.fit import fit_model, fitter
 from kescl.fit.seed import nearest_orientation, orientation_of, seed_curves, specular_curves
 from kescl.models.kes import CURVE_NAMES, DEFAULT_MASKING
 from kescl.presets import example_model
@@ -211,6 +211,52 @@ def test_the_fit_chooses_the_masking_where_theta_d_spreads_and_recovers_the_four
     if masking == "smith":   # V-cavity's c (50.54) is the seed's as it was before the fixed point
         for key in LEAF:
             assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
+
+
+def _plus_capture(masking):
+    """A kes-microfacet truth with the four-leaf correction and a dark diffuse on the 200
+    specular-plus poses, 1 % noise."""
+    from kescl.capture.plans import load_plan
+
+    truth = _common_node0(example_model("kes-microfacet"), diffuse=[0.02, 0.017, 0.015], correction_a=4.0,
+                          correction_b=0.9, correction_c=50.0, masking=masking)
+    return model_capture(truth, np.array(load_plan("specular-plus").poses), noise=0.01, seed=5)
+
+
+# the diffuse, specular and correction held at the truth's (one build of the curves per masking,
+# so the test takes seconds): eta is fitted, and each masking's fit is refitted per fold
+PLUS_FIX = {"diffuse": [0.02, 0.017, 0.015], "specular": example_model("kes-microfacet").params["specular"],
+            "correction_a": 4.0, "correction_b": 0.9, "correction_c": 50.0}
+
+
+@pytest.mark.parametrize("masking", ["smith", "v-cavity"])
+def test_on_a_small_capture_the_masking_goes_by_cross_validation_off_the_plane(masking):
+    """200 samples: each masking's fit is refitted without each of 5 folds of the 84 samples off
+    the specular plane and scored on it; the lower cross-validated loss is kept, and the
+    provenance says so and lists both losses."""
+    model, prov = fit_model([_plus_capture(masking)], "kes-microfacet", optimizer="LN_BOBYQA", starts=1,
+                            fix=PLUS_FIX, progress=False)
+    fit = prov["fit"]
+    assert fit["choice_rule"] == (f"the lowest {fitter.CV_FOLDS}-fold cross-validated loss over the 84 "
+                                  f"samples off the specular plane (the curves' samples stay in every fold)")
+    cv = {c["masking"]: c["cv_loss"] for c in fit["choices"]}
+    assert set(cv) == {"smith", "v-cavity"} and model.params["masking"] == masking == min(cv, key=cv.get)
+    # a fold's loss is on samples its refit did not see: above the fit's own on all samples
+    assert all(c["cv_loss"] > c["loss"] for c in fit["choices"])
+
+
+def test_on_a_large_capture_the_masking_goes_by_the_training_loss(monkeypatch):
+    """Above CV_MAX_SAMPLES the lowest training loss decides, no fold is refitted, and the
+    provenance says why."""
+    monkeypatch.setattr(fitter, "CV_MAX_SAMPLES", 199)
+    model, prov = fit_model([_plus_capture("smith")], "kes-microfacet", optimizer="LN_BOBYQA", starts=1,
+                            fix=PLUS_FIX, progress=False)
+    fit = prov["fit"]
+    assert fit["choice_rule"] == ("the lowest training loss (200 samples, more than the 199 "
+                                  "cross-validation applies to)")
+    loss = {c["masking"]: c["loss"] for c in fit["choices"]}
+    assert not any("cv_loss" in c for c in fit["choices"])
+    assert model.params["masking"] == min(loss, key=loss.get) and fit["loss"]["value"] == min(loss.values())
 
 
 def test_on_the_specular_plane_alone_the_default_masking_holds_and_is_reported():

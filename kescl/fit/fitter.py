@@ -36,6 +36,18 @@ LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to
 # samples on the loaded 2-core machine.
 SEED_DIFFUSE_ROUNDS = 8
 SEED_DIFFUSE_TOL = 1e-4
+# A model's choice (kes-microfacet's masking) is picked by the loss on samples its fit has not
+# seen where the capture is small: the lowest training loss picks the value that bends furthest
+# toward the samples (on dyed's 200-sample specular-plus capture, smith at training loss 0.0570
+# against v-cavity's 0.0603, cross-validated 0.0797 against 0.0758; the full capture's fit is
+# v-cavity). Up to CV_MAX_SAMPLES
+# samples each value's fit is refitted CV_FOLDS times, each time without one fold, locally from its
+# fit on all samples, and scored on that fold. Above, the training loss decides: the fit's dozen
+# coordinates over thousands of samples leave its optimism far below the gaps between the values
+# (plain's 5,508-sample fit: 0.0189 against 0.0230), and CV_FOLDS refits of a 33k-sample capture
+# would cost more than the fit.
+CV_MAX_SAMPLES = 2000
+CV_FOLDS = 5
 
 
 def _next_diffuse(rounds: list[dict], top: float) -> float | None:
@@ -151,7 +163,7 @@ class FitProblem:
     optimizer: free_mode.Optimizer
     seed_report: dict | None
     seed: SpecularSeed | None = None     # seed mode: the curves follow the fitted diffuse
-    choose: dict | None = None           # choice name -> the values the fit tries (lowest loss kept)
+    choose: dict | None = None           # choice name -> the values the fit tries (_cross_validated keeps one)
     choices_held: dict | None = None     # choice name -> the value that holds and why
     curve_seed: SpecularSeed | None = None   # seed mode: what builds the curves, alternating or not
     from_top: bool = False               # seed mode's alternation starts at the plane's largest diffuse
@@ -245,6 +257,53 @@ def _trial_start(p: FitProblem, choice: dict) -> tuple[dict, SpecularSeed | None
     return start, (cs if p.seed is not None else None)
 
 
+def _loss_at(p: FitProblem, params: dict, samples) -> float:
+    """The fit's loss of ``params`` on ``samples`` (a fold the parameters were not fitted on)."""
+    from kescl.fit.objective import Objective
+    from kescl.fit.space import ParameterSpace
+
+    return Objective(ParameterSpace(p.cls, params, [], p.per_channel), samples, p.loss).value(np.zeros(0))
+
+
+def _cross_validated(p: FitProblem, tried: list, seed: int, bar, max_time, t0) -> tuple[list | None, str, int]:
+    """Each tried choice's CV_FOLDS-fold cross-validated loss, or None where the training loss decides;
+    with the rule applied, in words, and the refits' evaluations.
+
+    The folds take every CV_FOLDS-th sample, in capture order, of those the curves are not built
+    from (seed mode builds them from the specular plane, so those samples stay in every fold's
+    training set; a fold without them would be a different set of curves, not a refit).
+    """
+    n = p.samples.n
+    training = "the lowest training loss"
+    if n > CV_MAX_SAMPLES:
+        return None, f"{training} ({n} samples, more than the {CV_MAX_SAMPLES} cross-validation applies to)", 0
+    spec = p.curve_seed
+    pool_ = np.flatnonzero(~spec.used) if spec is not None else np.arange(n)
+    where = "off the specular plane (the curves' samples stay in every fold)" if spec is not None else ""
+    if pool_.size < 2 * CV_FOLDS:
+        return None, (f"{training} (only {pool_.size} samples {where or 'in all'}, too few for "
+                      f"{CV_FOLDS} folds)"), 0
+    if max_time is not None and time.perf_counter() - t0 > max_time:
+        return None, f"{training} (the fit's --max-time was spent before cross-validation)", 0
+    fold = np.arange(pool_.size) % CV_FOLDS
+    local = free_mode.Optimizer(None, p.optimizer.local_alg, 1)
+    losses, evaluations = [], 0
+    for _, run, _ in tried:
+        fitted, total = run["result"]["params"], 0.0
+        for j in range(CV_FOLDS):
+            out = pool_[fold == j]
+            keep = np.ones(n, dtype=bool)
+            keep[out] = False
+            res = free_mode.optimise(p.cls, fitted, p.free, p.samples.subset(keep), p.loss, local, seed=seed,
+                                     rgb_per_channel=p.per_channel, max_time=max_time,
+                                     on_eval=lambda k: bar.update(1), t0=t0)
+            evaluations += res["evaluations"] + 1
+            total += _loss_at(p, res["params"], p.samples.subset(out)) * out.size
+        losses.append(total / pool_.size)
+    return losses, (f"the lowest {CV_FOLDS}-fold cross-validated loss over the {pool_.size} samples "
+                    f"{where or 'of the capture'}"), evaluations
+
+
 def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
                      spec: SpecularSeed | None) -> dict:
     """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one."""
@@ -300,20 +359,22 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     p = problem
     bar = progress_bar(None, desc=f"fit {p.cls.name}", unit="eval", enabled=progress)
     names = list(p.choose or {})
-    tried, best = [], None
+    tried = []
     try:
         for values in itertools.product(*(p.choose[n] for n in names)):
             choice = dict(zip(names, values))
             start, spec = _trial_start(p, choice)
             run = _optimise_rounds(p, start, seed, bar, max_time, t0, spec)
             tried.append((choice, run, spec))
-            if best is None or run["result"]["loss"] < best[1]["result"]["loss"]:
-                best = tried[-1]
+        cv, rule, cv_evaluations = (_cross_validated(p, tried, seed, bar, max_time, t0) if len(tried) > 1
+                                    else (None, "", 0))
     finally:
         bar.close()
+    rank = cv if cv is not None else [r["result"]["loss"] for _, r, _ in tried]
+    best = tried[int(np.argmin(rank))]         # the first of equals: the order the values are tried
     run, spec = best[1], best[2]
     result, rounds, built_at = run["result"], run["rounds"], run["built_at"]
-    evaluations = sum(r["evaluations"] for _, r, _ in tried)
+    evaluations = sum(r["evaluations"] for _, r, _ in tried) + cv_evaluations
     refused = sum(r["refused"] for _, r, _ in tried)
     stages = [{**st, **choice} for choice, r, _ in tried for st in r["stages"]]
     result = {**result, "evaluations": evaluations, "refused": refused, "stages": stages}
@@ -346,8 +407,11 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err",
                                         "rms_decades", "floor", "per_orientation", "per_incidence")},
     }
-    if len(tried) > 1:     # the choices tried, each with its loss (the lowest kept)
-        fit["choices"] = [{**choice, "loss": r["result"]["loss"]} for choice, r, _ in tried]
+    if len(tried) > 1:     # the choices tried, each with its loss, and the rule that kept one
+        fit["choices"] = [{**choice, "loss": r["result"]["loss"],
+                           **({"cv_loss": cv[k]} if cv is not None else {})}
+                          for k, (choice, r, _) in enumerate(tried)]
+        fit["choice_rule"] = rule
     if result["note"]:
         fit["note"] = result["note"]
     if spec is not None:   # the curves as written: built at the diffuse of the last round's start

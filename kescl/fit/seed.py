@@ -143,6 +143,7 @@ class SpecularSeed:
         self.normalised = bool(model_cls is not None and model_cls.curves_normalised)
         self.cls, self.choices = model_cls, dict(choices or {})
         self.follows = bool(model_cls is not None and model_cls.seed_factor_follows_curves(self.choices))
+        self.used = use      # the samples the curves are built from (the rest inform the other parameters)
         self._wi, self._wo = samples.wi[use], samples.wo[use]
         if model_cls is not None and model_cls.seed_neutral:
             s = evaluate(_unit_curve_model(model_cls, self.choices), self._wi, self._wo).mean(axis=1)

@@ -12,7 +12,14 @@ greedy D-optimal design on the Jacobian of the fit's residuals:
 
 * model: the example kes-microfacet satin (examples/kes-microfacet-satin.json, Smith masking)
   with the seed's four-leaf correction a = 4, b = 0.9, c = 50;
-* residual: the log loss's T = ln(1 + f cos theta_i), per channel;
+* residual: the logrel loss's T = ln(e + f cos theta_i), per channel, with e = 1e-3 x the
+  model's mean f cos theta_i over the reduced full plan (the offset the logrel loss puts at the
+  scores' floor, for a capture that covers the hemisphere). The log loss's ln(1 + f cos theta_i)
+  counts the off-peak readings as absolute errors, a hundredth of the peak's weight: on it the
+  picks were near-mirror poses (66 of 84 under theta_h 10 degrees), the diffuse colour stayed
+  loose (standard error 0.39, the full plan's 0.068), and kes-microfacet fitted on them came out
+  1.55x (plain) and 1.51x (dyed) its full fit's held-out RMS decades, off mostly in the diffuse
+  colour;
 * parameters: eta, diffuse r, g, b, ln specular, correction a, b, c, and a
   masking mix m (G = (1 - m) G_model + m G_other: from the model's masking,
   Smith by default, toward its other one, V-cavity; the column is dT/dm at
@@ -52,6 +59,7 @@ EXTRA = 84
 PARAMS = ["eta", "diffuse r", "diffuse g", "diffuse b", "ln specular", "correction_a", "correction_b",
           "correction_c", "masking mix"]
 RIDGE = 1e-6
+OFFSET_FRACTION = 1e-3   # the logrel loss's offset: this x the mean f cos theta_i (formats/losses.md)
 OUT = Path(__file__).resolve().parent / "plans" / "specular-plus.plan"
 
 
@@ -59,13 +67,19 @@ def nominal():
     return example_model("kes-microfacet").with_params(correction_a=4.0, correction_b=0.9, correction_c=50.0)
 
 
-def jacobian(model, poses: np.ndarray) -> np.ndarray:
-    """(N, 3, P): dT/dparam per pose and channel, T = ln(1 + f cos theta_i)."""
+def logrel_offset(model) -> float:
+    """The logrel loss's offset for a capture of the model over the hemisphere (the reduced full plan)."""
+    wi, wo = angles_to_dirs(*np.radians(canonical_poses(full_plan(reduced=True))).T)
+    return OFFSET_FRACTION * float(np.mean(model.reference(wi, wo) * wi[:, 2:3]))
+
+
+def jacobian(model, poses: np.ndarray, offset: float) -> np.ndarray:
+    """(N, 3, P): dT/dparam per pose and channel, T = ln(offset + f cos theta_i)."""
     wi, wo = angles_to_dirs(*np.radians(poses).T)
     ci = wi[:, 2:3]
 
     def t(m):
-        return np.log1p(m.reference(wi, wo) * ci)
+        return np.log(offset + m.reference(wi, wo) * ci)
 
     def central(name, h, index=None):
         v = np.array(model.params[name], dtype=np.float64)
@@ -87,7 +101,7 @@ def jacobian(model, poses: np.ndarray) -> np.ndarray:
     # model itself: G = (1 - m) G_model + m G_other, dT/dm at m = 0).
     other = {"smith": "v-cavity", "v-cavity": "smith"}[model.params["masking"]]
     f = model.reference(wi, wo)
-    cols.append(ci * (model.with_params(masking=other).reference(wi, wo) - f) / (1.0 + f * ci))
+    cols.append(ci * (model.with_params(masking=other).reference(wi, wo) - f) / (offset + f * ci))
     return np.stack(cols, axis=2)
 
 
@@ -116,11 +130,12 @@ def standard_errors(m: np.ndarray, ridge: float) -> np.ndarray:
 
 def design(extra: int = EXTRA) -> tuple[np.ndarray, dict]:
     model = nominal()
+    offset = logrel_offset(model)
     spec = canonical_poses(specular_plan())
     cand = candidates()
-    j_spec, j_cand = jacobian(model, spec), jacobian(model, cand)
+    j_spec, j_cand = jacobian(model, spec, offset), jacobian(model, cand, offset)
     m = information(j_spec)
-    full_m = information(jacobian(model, canonical_poses(full_plan(reduced=True))))
+    full_m = information(jacobian(model, canonical_poses(full_plan(reduced=True)), offset))
     ridge = RIDGE * float(np.mean(np.diag(full_m)))
     reg = m + ridge * np.eye(len(m))
     taken = np.zeros(len(cand), dtype=bool)
@@ -146,7 +161,7 @@ def design(extra: int = EXTRA) -> tuple[np.ndarray, dict]:
 
 def plan_text(poses: np.ndarray, errors: dict) -> str:
     head = ["# specular-plus: the seed's 116 specular-plane poses, then 84 poses chosen by greedy",
-            "# D-optimal design on the log-loss Jacobian (eta, diffuse RGB, specular, four-leaf a b c,",
+            "# D-optimal design on the logrel-loss Jacobian (eta, diffuse RGB, specular, four-leaf a b c,",
             "# masking mix) of the example kes-microfacet satin. Regenerate: python examples/specular_plus.py",
             "# theta_i phi_i theta_o phi_o (degrees, fabric frame)"]
     return "\n".join(head + ["%g %g %g %g" % tuple(p) for p in poses.tolist()]) + "\n"

@@ -15,10 +15,10 @@ like a capture file's rows. Built-in plans follow the seed paper (section 4):
   fabric frame (the camera at the zenith, the light at the zenith) are
   measured once. ``reduced`` takes 15 degree stage steps and a 6 degree arc.
 * ``specular-plus``: ``specular`` plus 84 poses (200 in all) chosen by
-  D-optimal design to identify what the specular plane cannot: eta, the
-  masking form, the diffuse colour and the four-leaf correction. The poses
-  ship as examples/plans/specular-plus.plan, derived by
-  examples/specular_plus.py (formats/capture.md, "Built-in plans").
+  D-optimal design (under the logrel loss) to identify what the specular
+  plane cannot: eta, the masking form, the diffuse colour and the four-leaf
+  correction. The poses ship as examples/plans/specular-plus.plan, derived
+  by examples/specular_plus.py (formats/capture.md, "Built-in plans").
 
 A plan file lists poses one per line (see formats/capture.md, "Plan files").
 """

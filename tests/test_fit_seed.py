@@ -269,6 +269,44 @@ def test_on_the_specular_plane_alone_the_default_masking_holds_and_is_reported()
     assert "masking" in prov["fit"]["held"] and "choices" not in prov["fit"]
 
 
+def test_on_the_specular_plane_a_budget_capped_specular_raises_the_held_fresnel_index():
+    """A kes-microfacet truth at eta = 2.5 with diffuse + specular = 1: held at 1.57 the index would
+    leave the specular capped by the budget and the peak low. The fit frees eta, then takes the
+    smallest eta at which the specular fits the budget, says so under held, and reproduces the
+    plane; with eta held at 1.57, or 3 % below the one chosen, the loss is higher. (The plane
+    cannot split the diffuse from the curves' tails, so the diffuse, and with it that smallest
+    eta, need not be the truth's: measured 0.048 mean and 2.41.)"""
+    diffuse = np.array([0.02, 0.017, 0.015])
+    truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=diffuse.tolist(),
+                          specular=(1.0 - diffuse).tolist(), eta=2.5, masking="smith")
+    caps = [model_capture(truth, SPECULAR_POSES)]
+    fit_it = lambda **fix: fit_model(caps, "kes-microfacet", optimizer="LN_BOBYQA", starts=1,  # noqa: E731
+                                     progress=False, fix=fix or None)
+    model, prov = fit_it()
+    fit = prov["fit"]
+    assert "raised from 1.57: the smallest value at which the specular fits the energy budget" in fit["held"]["eta"]
+    eta = model.params["eta"]
+    assert eta > 1.6
+    used = np.asarray(model.params["diffuse"]) + np.asarray(model.params["specular"])
+    assert np.all(used <= 1.0) and used.max() == pytest.approx(1.0, abs=1e-6)
+    assert fit["error"]["rel_err"] < 0.01
+    for lower in (1.57, 0.97 * eta):
+        _, held = fit_it(eta=lower)
+        assert held["fit"]["loss"]["value"] > 10.0 * fit["loss"]["value"], lower
+
+
+def test_on_the_specular_plane_an_uncapped_specular_leaves_the_fresnel_index_held():
+    """A truth at eta = 2 with a fifth of the budget in the specular: at 1.57 the specular needs
+    about twice that, within the budget, so eta stays at its start."""
+    truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=[0.02, 0.017, 0.015],
+                          specular=[0.2] * 3, eta=2.0, masking="smith")
+    model, prov = fit_model([model_capture(truth, SPECULAR_POSES)], "kes-microfacet", optimizer="LN_BOBYQA",
+                            starts=1, progress=False)
+    assert model.params["eta"] == 1.57
+    assert prov["fit"]["held"]["eta"].startswith("the samples' theta_d span less than 5 degrees")
+    assert prov["fit"]["error"]["rel_err"] < 0.01
+
+
 @pytest.mark.parametrize("draw", [10, 14])
 def test_the_four_leaf_spread_at_1_percent_noise_is_the_specular_planes(draw):
     """The same fit with the specular plane noise-free and 1 % noise on the full capture alone: a, b, c

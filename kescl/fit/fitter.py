@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -48,6 +48,14 @@ SEED_DIFFUSE_TOL = 1e-4
 # would cost more than the fit.
 CV_MAX_SAMPLES = 2000
 CV_FOLDS = 5
+# Where the samples' theta_d does not spread, the Fresnel index is held at its start (it only
+# rescales the specular term), unless the energy budget then caps the specular below what the
+# samples need: on dyed's 116 specular-plane samples, eta held at 1.57 put diffuse + specular at
+# 1 in every channel and left the red peak 0.2 decades low (training loss 0.095). There the fit
+# is redone with the index free, and the index then set to the smallest value at which the
+# specular fits the budget (the loss does not change along that line: on the plane Fresnel and
+# specular are one factor). BUDGET_BINDS: how close to the budget a channel counts as capped.
+BUDGET_BINDS = 1e-6
 
 
 def _next_diffuse(rounds: list[dict], top: float) -> float | None:
@@ -304,6 +312,60 @@ def _cross_validated(p: FitProblem, tried: list, seed: int, bar, max_time, t0) -
                     f"{where or 'of the capture'}"), evaluations
 
 
+def _budget_capped(cls, params: dict) -> bool:
+    """True where the energy budget caps the specular in some channel (diffuse + specular at the total)."""
+    if not cls.energy_budget:
+        return False
+    spec_name, diff_name, total = cls.energy_budget
+    used = np.asarray(params[spec_name], dtype=np.float64) + np.asarray(params[diff_name], dtype=np.float64)
+    return bool(np.any(used >= total * (1.0 - BUDGET_BINDS)))
+
+
+def _fresnel_lifted(p: FitProblem) -> list[str]:
+    """The Fresnel parameters held because theta_d does not spread, which a capped specular frees."""
+    spec_name = p.cls.energy_budget[0] if p.cls.energy_budget else None
+    if spec_name is None or spec_name not in p.free:
+        return []
+    return [n for n in p.cls.fresnel_params if n in p.held]
+
+
+def _smallest_fresnel(p: FitProblem, params: dict, name: str, start: float) -> dict:
+    """``params`` with ``name`` lowered toward ``start`` as far as the budget lets the specular follow.
+
+    The samples share one theta_d (why the index was held), so the specular term at index x is the
+    fitted one times S(fitted) / S(x), S the specular term's mean at the samples with unit specular
+    and no diffuse; the smallest x whose rescaled specular fits the budget, by bisection (S grows
+    with the index).
+    """
+    cls = p.cls
+    spec_name, diff_name, total = cls.energy_budget
+    from kescl.cl.evaluate import DirectionEvaluator
+
+    ev = DirectionEvaluator(cls, p.samples.wi, p.samples.wo, double=True)
+    unit = {**params, spec_name: [1.0] * 3, diff_name: [0.0] * 3}
+    size = {q.name: q.size for q in cls.schema}[name]
+    as_param = lambda x: [x] * 3 if size == 3 else x  # noqa: E731
+
+    def strength(x: float) -> float:
+        return float(np.mean(ev(cls({**unit, name: as_param(x)}, source="the fit").pack())))
+
+    fitted = float(np.mean(params[name]))
+    spec = np.asarray(params[spec_name], dtype=np.float64)
+    room = total - np.asarray(params[diff_name], dtype=np.float64)
+    s_fit = strength(fitted)
+    fits = lambda x: bool(np.all(spec * (s_fit / strength(x)) <= room))  # noqa: E731
+    if fitted <= start or not fits(fitted):
+        return params
+    lo, hi = start, fitted                        # fits(hi); the bisection keeps it so
+    if not fits(lo):
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    x = lo if fits(lo) else hi
+    rescaled = np.minimum(spec * (s_fit / strength(x)), room)
+    return {**params, name: as_param(x), spec_name: rescaled.tolist()}
+
+
 def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
                      spec: SpecularSeed | None) -> dict:
     """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one."""
@@ -373,10 +435,34 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     rank = cv if cv is not None else [r["result"]["loss"] for _, r, _ in tried]
     best = tried[int(np.argmin(rank))]         # the first of equals: the order the values are tried
     run, spec = best[1], best[2]
+    lifted, lift_note, extra = _fresnel_lifted(p), {}, []   # extra: the refit with the index freed
+    if len(lifted) == 1 and _budget_capped(p.cls, run["result"]["params"]):
+        name = lifted[0]
+        freed = replace(p, free=p.free + lifted, held={k: v for k, v in p.held.items() if k != name})
+        start, spec_l = _trial_start(freed, best[0])
+        bar = progress_bar(None, desc=f"fit {p.cls.name} ({name} freed)", unit="eval", enabled=progress)
+        try:
+            redo = _optimise_rounds(freed, start, seed, bar, max_time, t0, spec_l)
+        finally:
+            bar.close()
+        if redo["result"]["loss"] < run["result"]["loss"]:
+            held_at = float(np.mean(p.params[name]))
+            params = _smallest_fresnel(p, redo["result"]["params"], name, held_at)
+            loss = _loss_at(p, params, p.samples)
+            lift_note = {name: (f"{float(np.mean(params[name])):.6g}, raised from {held_at:g}: the smallest "
+                                f"value at which the specular fits the energy budget (at {held_at:g} the "
+                                f"budget capped it, loss {run['result']['loss']:.6g}; with {name} fitted "
+                                f"{redo['result']['loss']:.6g}; theta_d does not spread, so {name} is "
+                                f"otherwise not determined)")}
+            redo["result"] = {**redo["result"], "params": params, "loss": loss,
+                              "free": [f for f in redo["result"]["free"] if not f.startswith(name)]}
+            run, spec = redo, spec_l
+        extra = [({**best[0], "freed": name}, redo)]
     result, rounds, built_at = run["result"], run["rounds"], run["built_at"]
-    evaluations = sum(r["evaluations"] for _, r, _ in tried) + cv_evaluations
-    refused = sum(r["refused"] for _, r, _ in tried)
-    stages = [{**st, **choice} for choice, r, _ in tried for st in r["stages"]]
+    runs = [(choice, r) for choice, r, _ in tried] + extra
+    evaluations = sum(r["evaluations"] for _, r in runs) + cv_evaluations
+    refused = sum(r["refused"] for _, r in runs)
+    stages = [{**st, **choice} for choice, r in runs for st in r["stages"]]
     result = {**result, "evaluations": evaluations, "refused": refused, "stages": stages}
     model = _checked_model(p.cls, result["params"])
     wall = time.perf_counter() - t0
@@ -402,7 +488,7 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         "rgb": "per channel" if p.per_channel else "achromatic",
         "free": result["free"],
         "fixed": sorted(p.fix),
-        "held": {**p.held, **(p.choices_held or {})},
+        "held": {**p.held, **(p.choices_held or {}), **lift_note},
         "stages": result["stages"],
         "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err",
                                         "rms_decades", "floor", "per_orientation", "per_incidence")},

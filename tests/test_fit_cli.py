@@ -171,6 +171,23 @@ def test_kes_from_116_samples_beats_the_analytic_models_on_a_device_full_capture
     assert scores["kes-microfacet"] < min(scores["ggx-aniso"], scores["ward-aniso"]), scores
 
 
+def test_a_budget_capped_specular_plane_fit_says_the_fresnel_index_was_raised(tmp_path):
+    """The dyed fabric's specular plane through the virtual OGM: held at 1.57, eta leaves the
+    energy budget capping the specular, so the fit raises it and `kescl fit` says so (not that it
+    held eta at its starting value)."""
+    cap = tmp_path / "spec.capture"
+    run = kescl("capture", "--port", "sim", "--plan", "specular", "--sim-fabric", "dyed", "-o", cap)
+    assert run.returncode == 0, run.stderr
+    out = tmp_path / "kesmf.json"
+    run = kescl("fit", cap, "--model", "kes-microfacet", "--loss", "logrel", "-o", out)
+    assert run.returncode == 0, run.stderr
+    doc = json.loads(out.read_text())
+    raised = doc["provenance"]["fit"]["raised"]["eta"]
+    assert raised["start"] == 1.57 and raised["value"] == doc["params"]["eta"] > 1.57
+    assert f"kescl fit: eta raised from 1.57 to {raised['value']:.6g}, the smallest value" in run.stderr
+    assert "held eta" not in run.stderr
+
+
 def test_specular_plus_capture_fits_curves_from_the_plane_and_the_rest_from_all(tmp_path):
     """A specular-plus capture of the dyed fabric through the virtual OGM on a pty, then `kescl fit`."""
     cap = tmp_path / "plus.capture"

@@ -284,8 +284,11 @@ def test_on_the_specular_plane_a_budget_capped_specular_raises_the_held_fresnel_
                                      progress=False, fix=fix or None)
     model, prov = fit_it()
     fit = prov["fit"]
-    assert "raised from 1.57: the smallest value at which the specular fits the energy budget" in fit["held"]["eta"]
     eta = model.params["eta"]
+    assert fit["held"]["eta"].startswith(f"raised from 1.57 to {eta:.6g}, the smallest value at which the "
+                                         f"specular fits the energy budget")
+    assert fit["raised"]["eta"]["start"] == 1.57 and fit["raised"]["eta"]["value"] == eta
+    assert fit["raised"]["eta"]["loss_freed"] < fit["raised"]["eta"]["loss_capped"]
     assert eta > 1.6
     used = np.asarray(model.params["diffuse"]) + np.asarray(model.params["specular"])
     assert np.all(used <= 1.0) and used.max() == pytest.approx(1.0, abs=1e-6)
@@ -304,6 +307,7 @@ def test_on_the_specular_plane_an_uncapped_specular_leaves_the_fresnel_index_hel
                             starts=1, progress=False)
     assert model.params["eta"] == 1.57
     assert prov["fit"]["held"]["eta"].startswith("the samples' theta_d span less than 5 degrees")
+    assert "raised" not in prov["fit"]
     assert prov["fit"]["error"]["rel_err"] < 0.01
 
 

@@ -121,6 +121,9 @@ def fit(captures, model_name, output, init_file, force, **options):
                    f"curve node(s) raised to the model's lower bound: {where}.", err=True)
     reasons: dict[str, list[str]] = {}
     for name, why in f["held"].items():
+        if name in f.get("raised", {}):
+            click.echo(f"kescl fit: {name} {why}", err=True)   # not at its starting value
+            continue
         reasons.setdefault(why, []).append(name)
     for why, held in reasons.items():
         click.echo(f"kescl fit: held {', '.join(held)} at the starting value: {why}", err=True)

@@ -435,7 +435,7 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     rank = cv if cv is not None else [r["result"]["loss"] for _, r, _ in tried]
     best = tried[int(np.argmin(rank))]         # the first of equals: the order the values are tried
     run, spec = best[1], best[2]
-    lifted, lift_note, extra = _fresnel_lifted(p), {}, []   # extra: the refit with the index freed
+    lifted, lift_note, raised, extra = _fresnel_lifted(p), {}, {}, []   # extra: the refit, index freed
     if len(lifted) == 1 and _budget_capped(p.cls, run["result"]["params"]):
         name = lifted[0]
         freed = replace(p, free=p.free + lifted, held={k: v for k, v in p.held.items() if k != name})
@@ -449,11 +449,13 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
             held_at = float(np.mean(p.params[name]))
             params = _smallest_fresnel(p, redo["result"]["params"], name, held_at)
             loss = _loss_at(p, params, p.samples)
-            lift_note = {name: (f"{float(np.mean(params[name])):.6g}, raised from {held_at:g}: the smallest "
-                                f"value at which the specular fits the energy budget (at {held_at:g} the "
-                                f"budget capped it, loss {run['result']['loss']:.6g}; with {name} fitted "
-                                f"{redo['result']['loss']:.6g}; theta_d does not spread, so {name} is "
-                                f"otherwise not determined)")}
+            value = float(np.mean(params[name]))
+            lift_note = {name: (f"raised from {held_at:g} to {value:.6g}, the smallest value at which the "
+                                f"specular fits the energy budget (at {held_at:g} the budget capped it, loss "
+                                f"{run['result']['loss']:.6g}; with {name} fitted {redo['result']['loss']:.6g}; "
+                                f"theta_d does not spread, so {name} is otherwise not determined)")}
+            raised = {name: {"start": held_at, "value": value, "loss_capped": run["result"]["loss"],
+                             "loss_freed": redo["result"]["loss"]}}
             redo["result"] = {**redo["result"], "params": params, "loss": loss,
                               "free": [f for f in redo["result"]["free"] if not f.startswith(name)]}
             run, spec = redo, spec_l
@@ -498,6 +500,8 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
                            **({"cv_loss": cv[k]} if cv is not None else {})}
                           for k, (choice, r, _) in enumerate(tried)]
         fit["choice_rule"] = rule
+    if raised:             # a held Fresnel index the energy budget raised, with both losses
+        fit["raised"] = raised
     if result["note"]:
         fit["note"] = result["note"]
     if spec is not None:   # the curves as written: built at the diffuse of the last round's start

@@ -9,7 +9,7 @@ import pytest
 
 from kescl.capture.file import import_csv
 from kescl.errors import KesclError
-from kescl.fit import fit_model
+from kescl.fit import fit_model, fitter
 from kescl.fit.seed import nearest_orientation, orientation_of, seed_curves, specular_curves
 from kescl.models.kes import CURVE_NAMES, DEFAULT_MASKING
 from kescl.presets import example_model
@@ -229,6 +229,52 @@ def test_the_fit_chooses_the_masking_where_theta_d_spreads_and_recovers_the_four
             assert model.params[key] == pytest.approx(truth.params[key], rel=0.01), key
 
 
+def _plus_capture(masking):
+    """A kes-microfacet truth with the four-leaf correction and a dark diffuse on the 200
+    specular-plus poses, 1 % noise."""
+    from kescl.capture.plans import load_plan
+
+    truth = _common_node0(example_model("kes-microfacet"), diffuse=[0.02, 0.017, 0.015], correction_a=4.0,
+                          correction_b=0.9, correction_c=50.0, masking=masking)
+    return model_capture(truth, np.array(load_plan("specular-plus").poses), noise=0.01, seed=5)
+
+
+# the diffuse, specular and correction held at the truth's (one build of the curves per masking,
+# so the test takes seconds): eta is fitted, and each masking's fit is refitted per fold
+PLUS_FIX = {"diffuse": [0.02, 0.017, 0.015], "specular": example_model("kes-microfacet").params["specular"],
+            "correction_a": 4.0, "correction_b": 0.9, "correction_c": 50.0}
+
+
+@pytest.mark.parametrize("masking", ["smith", "v-cavity"])
+def test_on_a_small_capture_the_masking_goes_by_cross_validation_off_the_plane(masking):
+    """200 samples: each masking's fit is refitted without each of 5 folds of the 84 samples off
+    the specular plane and scored on it; the lower cross-validated loss is kept, and the
+    provenance says so and lists both losses."""
+    model, prov = fit_model([_plus_capture(masking)], "kes-microfacet", optimizer="LN_BOBYQA", starts=1,
+                            fix=PLUS_FIX, progress=False)
+    fit = prov["fit"]
+    assert fit["choice_rule"] == (f"the lowest {fitter.CV_FOLDS}-fold cross-validated loss over the 84 "
+                                  f"samples off the specular plane (the curves' samples stay in every fold)")
+    cv = {c["masking"]: c["cv_loss"] for c in fit["choices"]}
+    assert set(cv) == {"smith", "v-cavity"} and model.params["masking"] == masking == min(cv, key=cv.get)
+    # a fold's loss is on samples its refit did not see: above the fit's own on all samples
+    assert all(c["cv_loss"] > c["loss"] for c in fit["choices"])
+
+
+def test_on_a_large_capture_the_masking_goes_by_the_training_loss(monkeypatch):
+    """Above CV_MAX_SAMPLES the lowest training loss decides, no fold is refitted, and the
+    provenance says why."""
+    monkeypatch.setattr(fitter, "CV_MAX_SAMPLES", 199)
+    model, prov = fit_model([_plus_capture("smith")], "kes-microfacet", optimizer="LN_BOBYQA", starts=1,
+                            fix=PLUS_FIX, progress=False)
+    fit = prov["fit"]
+    assert fit["choice_rule"] == ("the lowest training loss (200 samples, more than the 199 "
+                                  "cross-validation applies to)")
+    loss = {c["masking"]: c["loss"] for c in fit["choices"]}
+    assert not any("cv_loss" in c for c in fit["choices"])
+    assert model.params["masking"] == min(loss, key=loss.get) and fit["loss"]["value"] == min(loss.values())
+
+
 def test_on_the_specular_plane_alone_the_default_masking_holds_and_is_reported():
     """theta_d = 45 degrees for every sample cannot tell the maskings apart: neither is tried."""
     truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=[0.02, 0.017, 0.015],
@@ -237,6 +283,48 @@ def test_on_the_specular_plane_alone_the_default_masking_holds_and_is_reported()
                             starts=1, progress=False)
     assert model.params["masking"] == DEFAULT_MASKING
     assert "masking" in prov["fit"]["held"] and "choices" not in prov["fit"]
+
+
+def test_on_the_specular_plane_a_budget_capped_specular_raises_the_held_fresnel_index():
+    """A kes-microfacet truth at eta = 2.5 with diffuse + specular = 1: held at 1.57 the index would
+    leave the specular capped by the budget and the peak low. The fit frees eta, then takes the
+    smallest eta at which the specular fits the budget, says so under held, and reproduces the
+    plane; with eta held at 1.57, or 3 % below the one chosen, the loss is higher. (The plane
+    cannot split the diffuse from the curves' tails, so the diffuse, and with it that smallest
+    eta, need not be the truth's: measured 0.048 mean and 2.41.)"""
+    diffuse = np.array([0.02, 0.017, 0.015])
+    truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=diffuse.tolist(),
+                          specular=(1.0 - diffuse).tolist(), eta=2.5, masking="smith")
+    caps = [model_capture(truth, SPECULAR_POSES)]
+    fit_it = lambda **fix: fit_model(caps, "kes-microfacet", optimizer="LN_BOBYQA", starts=1,  # noqa: E731
+                                     progress=False, fix=fix or None)
+    model, prov = fit_it()
+    fit = prov["fit"]
+    eta = model.params["eta"]
+    assert fit["held"]["eta"].startswith(f"raised from 1.57 to {eta:.6g}, the smallest value at which the "
+                                         f"specular fits the energy budget")
+    assert fit["raised"]["eta"]["start"] == 1.57 and fit["raised"]["eta"]["value"] == eta
+    assert fit["raised"]["eta"]["loss_freed"] < fit["raised"]["eta"]["loss_capped"]
+    assert eta > 1.6
+    used = np.asarray(model.params["diffuse"]) + np.asarray(model.params["specular"])
+    assert np.all(used <= 1.0) and used.max() == pytest.approx(1.0, abs=1e-6)
+    assert fit["error"]["rel_err"] < 0.01
+    for lower in (1.57, 0.97 * eta):
+        _, held = fit_it(eta=lower)
+        assert held["fit"]["loss"]["value"] > 10.0 * fit["loss"]["value"], lower
+
+
+def test_on_the_specular_plane_an_uncapped_specular_leaves_the_fresnel_index_held():
+    """A truth at eta = 2 with a fifth of the budget in the specular: at 1.57 the specular needs
+    about twice that, within the budget, so eta stays at its start."""
+    truth = _common_node0(example_model("kes-microfacet"), correction_a=0.0, diffuse=[0.02, 0.017, 0.015],
+                          specular=[0.2] * 3, eta=2.0, masking="smith")
+    model, prov = fit_model([model_capture(truth, SPECULAR_POSES)], "kes-microfacet", optimizer="LN_BOBYQA",
+                            starts=1, progress=False)
+    assert model.params["eta"] == 1.57
+    assert prov["fit"]["held"]["eta"].startswith("the samples' theta_d span less than 5 degrees")
+    assert "raised" not in prov["fit"]
+    assert prov["fit"]["error"]["rel_err"] < 0.01
 
 
 @pytest.mark.parametrize("draw", [10, 14])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -36,6 +36,26 @@ LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to
 # samples on the loaded 2-core machine.
 SEED_DIFFUSE_ROUNDS = 8
 SEED_DIFFUSE_TOL = 1e-4
+# A model's choice (kes-microfacet's masking) is picked by the loss on samples its fit has not
+# seen where the capture is small: the lowest training loss picks the value that bends furthest
+# toward the samples (on dyed's 200-sample specular-plus capture, smith at training loss 0.0570
+# against v-cavity's 0.0603, cross-validated 0.0797 against 0.0758; the full capture's fit is
+# v-cavity). Up to CV_MAX_SAMPLES
+# samples each value's fit is refitted CV_FOLDS times, each time without one fold, locally from its
+# fit on all samples, and scored on that fold. Above, the training loss decides: the fit's dozen
+# coordinates over thousands of samples leave its optimism far below the gaps between the values
+# (plain's 5,508-sample fit: 0.0189 against 0.0230), and CV_FOLDS refits of a 33k-sample capture
+# would cost more than the fit.
+CV_MAX_SAMPLES = 2000
+CV_FOLDS = 5
+# Where the samples' theta_d does not spread, the Fresnel index is held at its start (it only
+# rescales the specular term), unless the energy budget then caps the specular below what the
+# samples need: on dyed's 116 specular-plane samples, eta held at 1.57 put diffuse + specular at
+# 1 in every channel and left the red peak 0.2 decades low (training loss 0.095). There the fit
+# is redone with the index free, and the index then set to the smallest value at which the
+# specular fits the budget (the loss does not change along that line: on the plane Fresnel and
+# specular are one factor). BUDGET_BINDS: how close to the budget a channel counts as capped.
+BUDGET_BINDS = 1e-6
 
 
 def _next_diffuse(rounds: list[dict], top: float) -> float | None:
@@ -151,7 +171,7 @@ class FitProblem:
     optimizer: free_mode.Optimizer
     seed_report: dict | None
     seed: SpecularSeed | None = None     # seed mode: the curves follow the fitted diffuse
-    choose: dict | None = None           # choice name -> the values the fit tries (lowest loss kept)
+    choose: dict | None = None           # choice name -> the values the fit tries (_cross_validated keeps one)
     choices_held: dict | None = None     # choice name -> the value that holds and why
     curve_seed: SpecularSeed | None = None   # seed mode: what builds the curves, alternating or not
     from_top: bool = False               # seed mode's alternation starts at the plane's largest diffuse
@@ -245,6 +265,107 @@ def _trial_start(p: FitProblem, choice: dict) -> tuple[dict, SpecularSeed | None
     return start, (cs if p.seed is not None else None)
 
 
+def _loss_at(p: FitProblem, params: dict, samples) -> float:
+    """The fit's loss of ``params`` on ``samples`` (a fold the parameters were not fitted on)."""
+    from kescl.fit.objective import Objective
+    from kescl.fit.space import ParameterSpace
+
+    return Objective(ParameterSpace(p.cls, params, [], p.per_channel), samples, p.loss).value(np.zeros(0))
+
+
+def _cross_validated(p: FitProblem, tried: list, seed: int, bar, max_time, t0) -> tuple[list | None, str, int]:
+    """Each tried choice's CV_FOLDS-fold cross-validated loss, or None where the training loss decides;
+    with the rule applied, in words, and the refits' evaluations.
+
+    The folds take every CV_FOLDS-th sample, in capture order, of those the curves are not built
+    from (seed mode builds them from the specular plane, so those samples stay in every fold's
+    training set; a fold without them would be a different set of curves, not a refit).
+    """
+    n = p.samples.n
+    training = "the lowest training loss"
+    if n > CV_MAX_SAMPLES:
+        return None, f"{training} ({n} samples, more than the {CV_MAX_SAMPLES} cross-validation applies to)", 0
+    spec = p.curve_seed
+    pool_ = np.flatnonzero(~spec.used) if spec is not None else np.arange(n)
+    where = "off the specular plane (the curves' samples stay in every fold)" if spec is not None else ""
+    if pool_.size < 2 * CV_FOLDS:
+        return None, (f"{training} (only {pool_.size} samples {where or 'in all'}, too few for "
+                      f"{CV_FOLDS} folds)"), 0
+    if max_time is not None and time.perf_counter() - t0 > max_time:
+        return None, f"{training} (the fit's --max-time was spent before cross-validation)", 0
+    fold = np.arange(pool_.size) % CV_FOLDS
+    local = free_mode.Optimizer(None, p.optimizer.local_alg, 1)
+    losses, evaluations = [], 0
+    for _, run, _ in tried:
+        fitted, total = run["result"]["params"], 0.0
+        for j in range(CV_FOLDS):
+            out = pool_[fold == j]
+            keep = np.ones(n, dtype=bool)
+            keep[out] = False
+            res = free_mode.optimise(p.cls, fitted, p.free, p.samples.subset(keep), p.loss, local, seed=seed,
+                                     rgb_per_channel=p.per_channel, max_time=max_time,
+                                     on_eval=lambda k: bar.update(1), t0=t0)
+            evaluations += res["evaluations"] + 1
+            total += _loss_at(p, res["params"], p.samples.subset(out)) * out.size
+        losses.append(total / pool_.size)
+    return losses, (f"the lowest {CV_FOLDS}-fold cross-validated loss over the {pool_.size} samples "
+                    f"{where or 'of the capture'}"), evaluations
+
+
+def _budget_capped(cls, params: dict) -> bool:
+    """True where the energy budget caps the specular in some channel (diffuse + specular at the total)."""
+    if not cls.energy_budget:
+        return False
+    spec_name, diff_name, total = cls.energy_budget
+    used = np.asarray(params[spec_name], dtype=np.float64) + np.asarray(params[diff_name], dtype=np.float64)
+    return bool(np.any(used >= total * (1.0 - BUDGET_BINDS)))
+
+
+def _fresnel_lifted(p: FitProblem) -> list[str]:
+    """The Fresnel parameters held because theta_d does not spread, which a capped specular frees."""
+    spec_name = p.cls.energy_budget[0] if p.cls.energy_budget else None
+    if spec_name is None or spec_name not in p.free:
+        return []
+    return [n for n in p.cls.fresnel_params if n in p.held]
+
+
+def _smallest_fresnel(p: FitProblem, params: dict, name: str, start: float) -> dict:
+    """``params`` with ``name`` lowered toward ``start`` as far as the budget lets the specular follow.
+
+    The samples share one theta_d (why the index was held), so the specular term at index x is the
+    fitted one times S(fitted) / S(x), S the specular term's mean at the samples with unit specular
+    and no diffuse; the smallest x whose rescaled specular fits the budget, by bisection (S grows
+    with the index).
+    """
+    cls = p.cls
+    spec_name, diff_name, total = cls.energy_budget
+    from kescl.cl.evaluate import DirectionEvaluator
+
+    ev = DirectionEvaluator(cls, p.samples.wi, p.samples.wo, double=True)
+    unit = {**params, spec_name: [1.0] * 3, diff_name: [0.0] * 3}
+    size = {q.name: q.size for q in cls.schema}[name]
+    as_param = lambda x: [x] * 3 if size == 3 else x  # noqa: E731
+
+    def strength(x: float) -> float:
+        return float(np.mean(ev(cls({**unit, name: as_param(x)}, source="the fit").pack())))
+
+    fitted = float(np.mean(params[name]))
+    spec = np.asarray(params[spec_name], dtype=np.float64)
+    room = total - np.asarray(params[diff_name], dtype=np.float64)
+    s_fit = strength(fitted)
+    fits = lambda x: bool(np.all(spec * (s_fit / strength(x)) <= room))  # noqa: E731
+    if fitted <= start or not fits(fitted):
+        return params
+    lo, hi = start, fitted                        # fits(hi); the bisection keeps it so
+    if not fits(lo):
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    x = lo if fits(lo) else hi
+    rescaled = np.minimum(spec * (s_fit / strength(x)), room)
+    return {**params, name: as_param(x), spec_name: rescaled.tolist()}
+
+
 def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
                      spec: SpecularSeed | None) -> dict:
     """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one.
@@ -304,11 +425,13 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
             "refused": refused, "stages": stages, "free": free}
 
 
-def _polish_kept(p: FitProblem, run: dict, label: dict, bar, max_time, t0) -> None:
+def _polish_kept(p: FitProblem, run: dict, bar, max_time, t0) -> None:
     """The float64 polish :func:`_optimise_rounds` left out, of the fit kept (in place)."""
     result = run["result"]
     if not result.get("pending_polish"):
         return
+    last = run["stages"][-1] if run["stages"] else {}
+    label = {k: last[k] for k in ("round", "diffuse_held") if k in last}
     polished = free_mode.polish(p.cls, result["params"], run["free"], p.samples, p.loss, p.optimizer,
                                 rgb_per_channel=p.per_channel, max_time=max_time,
                                 on_eval=lambda n: bar.update(1), t0=t0)
@@ -330,25 +453,52 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     p = problem
     bar = progress_bar(None, desc=f"fit {p.cls.name}", unit="eval", enabled=progress)
     names = list(p.choose or {})
-    tried, best = [], None
+    tried = []
     try:
         for values in itertools.product(*(p.choose[n] for n in names)):
             choice = dict(zip(names, values))
             start, spec = _trial_start(p, choice)
             run = _optimise_rounds(p, start, seed, bar, max_time, t0, spec)
             tried.append((choice, run, spec))
-            if best is None or run["result"]["loss"] < best[1]["result"]["loss"]:
-                best = tried[-1]
-        last = best[1]["stages"][-1] if best[1]["stages"] else {}
-        _polish_kept(p, best[1], {k: last[k] for k in ("round", "diffuse_held") if k in last},
-                     bar, max_time, t0)
+        cv, rule, cv_evaluations = (_cross_validated(p, tried, seed, bar, max_time, t0) if len(tried) > 1
+                                    else (None, "", 0))
+        rank = cv if cv is not None else [r["result"]["loss"] for _, r, _ in tried]
+        best = tried[int(np.argmin(rank))]         # the first of equals: the order the values are tried
+        _polish_kept(p, best[1], bar, max_time, t0)
     finally:
         bar.close()
     run, spec = best[1], best[2]
+    lifted, lift_note, raised, extra = _fresnel_lifted(p), {}, {}, []   # extra: the refit, index freed
+    if len(lifted) == 1 and _budget_capped(p.cls, run["result"]["params"]):
+        name = lifted[0]
+        freed = replace(p, free=p.free + lifted, held={k: v for k, v in p.held.items() if k != name})
+        start, spec_l = _trial_start(freed, best[0])
+        bar = progress_bar(None, desc=f"fit {p.cls.name} ({name} freed)", unit="eval", enabled=progress)
+        try:
+            redo = _optimise_rounds(freed, start, seed, bar, max_time, t0, spec_l)
+            _polish_kept(freed, redo, bar, max_time, t0)
+        finally:
+            bar.close()
+        if redo["result"]["loss"] < run["result"]["loss"]:
+            held_at = float(np.mean(p.params[name]))
+            params = _smallest_fresnel(p, redo["result"]["params"], name, held_at)
+            loss = _loss_at(p, params, p.samples)
+            value = float(np.mean(params[name]))
+            lift_note = {name: (f"raised from {held_at:g} to {value:.6g}, the smallest value at which the "
+                                f"specular fits the energy budget (at {held_at:g} the budget capped it, loss "
+                                f"{run['result']['loss']:.6g}; with {name} fitted {redo['result']['loss']:.6g}; "
+                                f"theta_d does not spread, so {name} is otherwise not determined)")}
+            raised = {name: {"start": held_at, "value": value, "loss_capped": run["result"]["loss"],
+                             "loss_freed": redo["result"]["loss"]}}
+            redo["result"] = {**redo["result"], "params": params, "loss": loss,
+                              "free": [f for f in redo["result"]["free"] if not f.startswith(name)]}
+            run, spec = redo, spec_l
+        extra = [({**best[0], "freed": name}, redo)]
     result, rounds, built_at = run["result"], run["rounds"], run["built_at"]
-    evaluations = sum(r["evaluations"] for _, r, _ in tried)
-    refused = sum(r["refused"] for _, r, _ in tried)
-    stages = [{**st, **choice} for choice, r, _ in tried for st in r["stages"]]
+    runs = [(choice, r) for choice, r, _ in tried] + extra
+    evaluations = sum(r["evaluations"] for _, r in runs) + cv_evaluations
+    refused = sum(r["refused"] for _, r in runs)
+    stages = [{**st, **choice} for choice, r in runs for st in r["stages"]]
     result = {**result, "evaluations": evaluations, "refused": refused, "stages": stages}
     model = _checked_model(p.cls, result["params"])
     wall = time.perf_counter() - t0
@@ -374,13 +524,18 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         "rgb": "per channel" if p.per_channel else "achromatic",
         "free": result["free"],
         "fixed": sorted(p.fix),
-        "held": {**p.held, **(p.choices_held or {})},
+        "held": {**p.held, **(p.choices_held or {}), **lift_note},
         "stages": result["stages"],
         "error": {k: score[k] for k in ("rmse", "log_rmse", "rel_err", "median_rel_err", "p90_rel_err",
                                         "rms_decades", "floor", "per_orientation", "per_incidence")},
     }
-    if len(tried) > 1:     # the choices tried, each with its loss (the lowest kept)
-        fit["choices"] = [{**choice, "loss": r["result"]["loss"]} for choice, r, _ in tried]
+    if len(tried) > 1:     # the choices tried, each with its loss, and the rule that kept one
+        fit["choices"] = [{**choice, "loss": r["result"]["loss"],
+                           **({"cv_loss": cv[k]} if cv is not None else {})}
+                          for k, (choice, r, _) in enumerate(tried)]
+        fit["choice_rule"] = rule
+    if raised:             # a held Fresnel index the energy budget raised, with both losses
+        fit["raised"] = raised
     if result["note"]:
         fit["note"] = result["note"]
     if spec is not None:   # the curves as written: built at the diffuse of the last round's start

@@ -496,6 +496,23 @@ def test_the_smith_table_is_kept_while_only_diffuse_specular_and_eta_move():
     assert kes._backfacing_rule.cache_info().misses == rules
 
 
+def test_smith_tables_made_in_threads_on_one_rule_are_the_serial_ones():
+    """A rule's device buffers are rewritten by every table: tables made at once in threads (a Dask
+    worker may run fits so) come out as made one after another."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from kescl.models import kes
+
+    base = model_from_dict({"model": "kes-microfacet", "params": {**broad_params(), "correction_a": 0.5}})
+    curves = [base.with_params(correction_a=0.5 + 0.1 * k, correction_c=3.0 + k).curves for k in range(16)]
+    rule = kes._backfacing_rule(kes._distribution_key(base.params)[: len(kes.SHAPE_PARAMS)])
+    serial = [rule.sums(cv) for cv in curves]
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(rule.sums, curves))
+    for want, got in zip(serial, threaded):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_a_smith_table_on_a_kept_rule_equals_one_on_a_fresh_rule():
     """The device buffers a rule keeps (prefix sums, leaf weights) are rewritten by every table:
     a table made after others on the same rule is the one a fresh rule gives, bit for bit."""

@@ -97,6 +97,7 @@ as their kernels share kernels/kes_dist.h.
 from __future__ import annotations
 
 import math
+import threading
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -428,8 +429,10 @@ class _BackfacingRule:
     """The Smith table's rule for one distribution shape (curves, step, pole cap, tail): a full
     turn of psi (Z's half-turn rule and its copy turned by pi), its leafless mass rho0 dm per
     point, and per (row, table direction) the arc of psi points whose facets face away from the
-    direction (:func:`_backfacing_arcs`), all on the OpenCL device once. A table for given four-leaf parameters then costs two small
-    launches (kernels/kes_backfacing.cl): prefix sums over psi per row, arc sums per direction.
+    direction (:func:`_backfacing_arcs`), all on the OpenCL device once. A table for given
+    four-leaf parameters then costs two small launches (kernels/kes_backfacing.cl): prefix sums
+    over psi per row, arc sums per direction. The rule's device buffers are rewritten by every
+    table, so one table at a time (a lock: a Dask worker may run fits in threads).
 
     The arcs: -w.m > 0 exactly where cos(psi - phi_w - pi) > kappa = cos theta_w cos theta_r /
     (sin theta_w sin theta_r), an arc of half-width arccos(kappa) (none where kappa >= 1: a
@@ -471,6 +474,7 @@ class _BackfacingRule:
         self.table = cl.Kernel(program, "kes_backfacing_table")
         self.table.set_args(self.dirs, self.trig, self.arcs, self.q, np.int32(rows.size), np.int32(psi.size),
                             self.out)
+        self.lock = threading.Lock()
 
     def sums(self, cv: KesCurves) -> np.ndarray:
         """(MASK_NT * MASK_NP,) B before normalisation: the rule's sum of max(-w.m, 0) rho dm."""
@@ -482,12 +486,13 @@ class _BackfacingRule:
         # h and g stay referenced until the blocking read below, which follows their writes
         h = self.sin4 ** cv.c
         g = cv.a * self.split.g(cv)[self.rows] if cv.a != 0.0 else np.zeros(self.rows.size)
-        cl.enqueue_copy(q, self.h, h, is_blocking=False)
-        cl.enqueue_copy(q, self.g, g, is_blocking=False)
-        cl.enqueue_nd_range_kernel(q, self.prefix, (self.rows.size,), None)
-        cl.enqueue_nd_range_kernel(q, self.table, (MASK_NT * MASK_NP,), None)
         out = np.empty(MASK_NT * MASK_NP)
-        cl.enqueue_copy(q, out, self.out)  # blocking: after the writes, in queue order
+        with self.lock:
+            cl.enqueue_copy(q, self.h, h, is_blocking=False)
+            cl.enqueue_copy(q, self.g, g, is_blocking=False)
+            cl.enqueue_nd_range_kernel(q, self.prefix, (self.rows.size,), None)
+            cl.enqueue_nd_range_kernel(q, self.table, (MASK_NT * MASK_NP,), None)
+            cl.enqueue_copy(q, out, self.out)  # blocking: after the writes, in queue order
         return out
 
 

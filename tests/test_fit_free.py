@@ -274,6 +274,42 @@ def test_decoded_points_are_always_inside_the_bounds(xs, per_channel):
                                atol=1e-12)
 
 
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_the_box_builds_each_model_as_its_validation_does(name):
+    """After the first point, ParameterSpace.model skips the per-parameter checks
+    (Model.from_checked): at every point its parameters equal full validation's bit for bit, of
+    the same types and in the same order."""
+    cls = MODELS[name]
+    start = example_model(name).params
+    free = [p.name for p in cls.schema if p.fit]
+    for per_channel in (True, False):
+        space = ParameterSpace(cls, start, free, per_channel)
+        rng = np.random.default_rng(3)
+        for x in [rng.random(space.k) for _ in range(20)] + [np.zeros(space.k), np.ones(space.k)]:
+            fast = space.model(x)
+            full = cls(space.decode(x), source="fit")
+            assert list(fast.params) == list(full.params)
+            for k, v in full.params.items():
+                assert type(fast.params[k]) is type(v), k
+                assert np.array_equal(fast.params[k], v), k
+            np.testing.assert_array_equal(fast.pack(), full.pack())
+
+
+def test_the_box_still_refuses_joint_constraints_and_nan():
+    """The skipped checks are the per-parameter ones only: a point breaking a joint constraint
+    (kes-microfacet's diffuse + specular <= 1, with the specular held) or a NaN coordinate is
+    refused after the first accepted point as before."""
+    cls = MODELS["kes-microfacet"]
+    start = {**example_model("kes-microfacet").params, "specular": np.full(3, 0.9)}
+    space = ParameterSpace(cls, start, ["diffuse"], rgb_per_channel=False)
+    assert space.model(np.array([0.05])).params["diffuse"][0] == pytest.approx(0.05)
+    assert space._checked is not None                  # the fast path is taken from here on
+    with pytest.raises(KesclError, match="diffuse \\+ specular <= 1"):
+        space.model(np.array([0.5]))
+    with pytest.raises(KesclError, match="NaN"):
+        space.model(np.array([np.nan]))
+
+
 def test_a_models_choice_survives_the_parameter_box():
     """A choice parameter (kes-microfacet's masking) is carried through the box untouched:
     encoding a smith-masked start used to fail converting 'smith' to a float."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kescl.errors import KesclError
 from kescl.models.base import Model
 
 LOG_RATIO = 100.0
@@ -78,6 +79,11 @@ class ParameterSpace:
         self._vmax = np.array([c.hi for c in coords])
         self._groups = self._slots(coords)
         self._names = {c.name for c in coords}
+        # The first point the model accepts, as its validation returned it (every parameter, in
+        # the schema's order, canonical types): later points reuse its fixed values and skip the
+        # per-parameter checks (decoding keeps every coordinate within its bounds), see model().
+        self._checked: dict | None = None
+        self._trusted = model_cls.checks_params_as_base()
 
     def _slots(self, coords):
         """Per parameter: (name, size, coordinate positions, indices into the parameter or None)."""
@@ -104,11 +110,14 @@ class ParameterSpace:
 
     def decode(self, x) -> dict:
         """Parameter dict (NumPy arrays for RGB and curves) of a point of the box."""
+        return self._decode(x, self.fixed)
+
+    def _decode(self, x, base: dict) -> dict:
         u = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
         v = self._lo + u * self._span
         # Clipped: rounding in exp/log must not step outside the bounds.
         v = np.clip(np.where(self._log, np.exp(v), v), self._vmin, self._vmax)
-        params = dict(self.fixed)
+        params = dict(base)
         for name, size, pos, idx in self._groups:
             if idx is None:
                 value = float(v[pos[0]])
@@ -138,4 +147,16 @@ class ParameterSpace:
         return x
 
     def model(self, x, source: str = "fit") -> Model:
-        return self.model_cls(self.decode(x), source=source)
+        """The model at a point of the box. Validated in full until one point passes; after that
+        the per-parameter checks are skipped (Model.from_checked: the fixed values are those
+        checked, each free one decodes within its bounds; a NaN coordinate is refused here) and
+        only the joint constraints are checked, at every point. A class that checks its
+        parameters its own way is validated in full at every point."""
+        if self._checked is None or not self._trusted:
+            model = self.model_cls(self.decode(x), source=source)
+            if self._trusted:
+                self._checked = dict(model.params)
+            return model
+        if not np.all(np.isfinite(x)):
+            raise KesclError(f"{source}: a coordinate of the parameter box is NaN or infinite.")
+        return self.model_cls.from_checked(self._decode(x, self._checked), source=source)

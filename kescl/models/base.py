@@ -112,6 +112,25 @@ class Model:
         """Constraints between parameters (override)."""
 
     @classmethod
+    def checks_params_as_base(cls) -> bool:
+        """Whether the class checks its parameters one by one as this base class does (it overrides
+        none of __init__, _validate, _check_param), so :meth:`from_checked` builds what __init__ would."""
+        return (cls.__init__ is Model.__init__ and cls._validate is Model._validate
+                and cls._check_param is Model._check_param)
+
+    @classmethod
+    def from_checked(cls, params: dict, *, source: str = "model") -> "Model":
+        """A model of parameters each already as :meth:`_check_param` returns it (every parameter
+        present, in :meth:`parameters` order, numbers as floats and float64 arrays, within their
+        bounds): only the joint constraints are checked. For the fit's parameter box, which decodes
+        into the bounds (kescl.fit.space); everything a user gives goes through __init__."""
+        model = cls.__new__(cls)
+        model.source = source
+        model.params = params
+        model._check_joint(params)
+        return model
+
+    @classmethod
     def choice_defines(cls, params: dict) -> tuple[str, ...]:
         """Kernel switches fixed by the choices alone (a choice absent from ``params`` takes its
         default): a fit's general program may use them, since no fit changes a choice (override)."""

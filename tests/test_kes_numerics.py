@@ -496,6 +496,33 @@ def test_the_smith_table_is_kept_while_only_diffuse_specular_and_eta_move():
     assert kes._backfacing_rule.cache_info().misses == rules
 
 
+def test_curves_for_new_leaf_parameters_are_built_as_from_scratch():
+    """curves_of keeps a shape's curves and rebuilds only the leaf's tables for a new a, b, c
+    (KesCurves.with_leaf): every attribute is what KesCurves builds from scratch, bit for bit;
+    a new shape (a curve, the step, the pole cap, the tail) gives curves of its own."""
+    from kescl.models import kes
+
+    base = {**broad_params(), "correction_a": 0.5, "correction_b": 0.8, "correction_c": 4.0}
+    base = model_from_dict({"model": "kes-microfacet", "params": base}).params
+    rho0 = base["rho_0"].copy()
+    rho0[3] *= 1.5
+    variants = [{}, {"correction_a": 2.0}, {"correction_b": 1.7}, {"correction_c": 9.0},
+                {"correction_a": 0.0, "correction_b": 3.0, "correction_c": 1.0},
+                {"rho_0": rho0}, {"pole_cap": 5.0}, {"tail_efold_deg": 2.0}]
+    built = []
+    for change in variants:
+        params = {**base, **change}
+        cached, fresh = kes.curves_of(params), KesCurves(params)
+        assert vars(cached).keys() == vars(fresh).keys()
+        for k, v in vars(fresh).items():
+            assert np.array_equal(getattr(cached, k), v), k
+        built.append(cached)
+    # each variant changed what it names: its curves differ from the base's
+    for cv, change in zip(built[1:], variants[1:]):
+        assert any(not np.array_equal(getattr(cv, k), getattr(built[0], k))
+                   for k in ("coef", "leaf_coef", "a", "c", "inv_cap", "k_tail")), change
+
+
 def test_smith_tables_made_in_threads_on_one_rule_are_the_serial_ones():
     """A rule's device buffers are rewritten by every table: tables made at once in threads (a Dask
     worker may run fits so) come out as made one after another."""

@@ -96,6 +96,7 @@ as their kernels share kernels/kes_dist.h.
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 from functools import cached_property, lru_cache
@@ -196,14 +197,24 @@ class KesCurves:
         self.n = log_inv.shape[1]
         self.coef = monotone_bernstein(log_inv, self.step)  # (4, 4, n - 1)
         r0, r90 = np.exp(-log_inv[0]), np.exp(-log_inv[2])
-        contrast = np.abs(r0 - r90) / (r0 + r90)
-        self.contrast_b = contrast ** params["correction_b"]  # b >= 0.5: 0 where isotropic
-        self.leaf_coef = monotone_bernstein(self.contrast_b, self.step)  # (4, n - 1)
+        self.contrast = np.abs(r0 - r90) / (r0 + r90)
         self.inv_cap = 1.0 / params["pole_cap"]
         self.theta_blend = BLEND_FRACTION * self.step  # the mirror blend ends just inside the first node
         self.r2_blend = math.sin(self.theta_blend) ** 2
-        self.a = params["correction_a"]
-        self.c = params["correction_c"]
+        self._set_leaf(params["correction_a"], params["correction_b"], params["correction_c"])
+
+    def _set_leaf(self, a: float, b: float, c: float) -> None:
+        self.contrast_b = self.contrast ** b  # b >= 0.5: 0 where isotropic
+        self.leaf_coef = monotone_bernstein(self.contrast_b, self.step)  # (4, n - 1)
+        self.a = a
+        self.c = c
+
+    def with_leaf(self, a: float, b: float, c: float) -> "KesCurves":
+        """These curves with other four-leaf parameters: only the leaf's tables are rebuilt (the
+        rest, which the leaf does not change, is shared read-only), as KesCurves would build them."""
+        out = copy.copy(self)
+        out._set_leaf(a, b, c)
+        return out
 
     def tables(self) -> np.ndarray:
         """(N_TABLES, n - 1): the kernel's structure of arrays (4 x 4 curve coefficients, 4 leaf)."""
@@ -355,9 +366,18 @@ def _distribution_key(params: dict) -> tuple:
     return _key(params, (*SHAPE_PARAMS, *LEAF_PARAMS))
 
 
+@lru_cache(maxsize=16)
+def _leafless_curves(shape_key: tuple) -> KesCurves:
+    """The curves of a distribution shape (SHAPE_PARAMS) with the leaf off: what a new a, b, c keeps."""
+    return KesCurves({**_params_of(shape_key), "correction_a": 0.0, "correction_b": 1.0, "correction_c": 1.0})
+
+
 @lru_cache(maxsize=64)
 def _curves(key: tuple) -> KesCurves:
-    return KesCurves(_params_of(key))
+    # a fit moves a, b and c far more often than the curves: their shape part is kept
+    leaf = _params_of(key[len(SHAPE_PARAMS):])
+    return _leafless_curves(key[: len(SHAPE_PARAMS)]).with_leaf(
+        leaf["correction_a"], leaf["correction_b"], leaf["correction_c"])
 
 
 def curves_of(params: dict) -> KesCurves:
@@ -377,8 +397,7 @@ class _LeafSplit:
     """
 
     def __init__(self, shape_key: tuple, period: float):
-        cv = KesCurves({**_params_of(shape_key), "correction_a": 0.0, "correction_b": 1.0,
-                        "correction_c": 1.0})
+        cv = _leafless_curves(shape_key)
         T, P, self.weight = hemisphere_rule(cv, period)
         self.theta, self.psi = T[:, 0], P[0]
         st = np.sin(T)

@@ -43,18 +43,23 @@ __kernel void kes_backfacing_prefix(__global const REAL* restrict mass,   /* (R,
 
 /* Work-item w: B[w] = sum over rows of the arc sums. arcs[r, w] = (first, end): the facets
  * facing away are psi indices first .. end - 1, wrapping past P when end < first (an arc spans
- * at most half a turn, so it never holds every point); first == end: none. */
+ * at most half a turn, so it never holds every point); first == end: none. A work-group is one
+ * table row (one theta_w, every phi_w); a facet at theta_r faces away from a direction at
+ * theta_w only if theta_r + theta_w > 90 degrees, so the rows before start[group] hold no arc
+ * for any of its work-items and are skipped (a bound shared by the group keeps its work-item
+ * loop vectorised: 40 % of the table's time on the satin preset, the same sums). */
 __kernel void kes_backfacing_table(__global const REAL* restrict dirs,   /* (W, 3) */
                                    __global const REAL* restrict trig,   /* (R, 2): sin, cos theta_r */
                                    __global const int* restrict arcs,    /* (R, W, 2) */
                                    __global const REAL* restrict q,      /* (R, 3, P + 1) */
                                    const int R_, const int P,
+                                   __global const int* restrict start,   /* (W / group size,) */
                                    __global REAL* restrict out)          /* (W,) */
 {
     const int w = get_global_id(0), W = get_global_size(0);
     const REAL wx = dirs[3 * w], wy = dirs[3 * w + 1], wz = dirs[3 * w + 2];
     REAL b = R(0.0);
-    for (int r = 0; r < R_; r++) {
+    for (int r = start[get_group_id(0)]; r < R_; r++) {
         const int first = arcs[2 * ((size_t)r * W + w)], end = arcs[2 * ((size_t)r * W + w) + 1];
         if (first == end)
             continue;

@@ -477,13 +477,16 @@ class _BackfacingRule:
         self.rows = rows = np.nonzero(mass.any(axis=1) & (st > 0.0))[0]
         w = _mask_directions()
         arcs = _backfacing_arcs(split.theta.tobytes(), psi.tobytes())[rows]
+        # per table row (a work-group: one theta_w, every phi_w), the first rule row with an arc
+        held = (arcs[..., 0] != arcs[..., 1]).reshape(rows.size, MASK_NT, MASK_NP).any(axis=2)
+        start = np.where(held.any(axis=0), np.argmax(held, axis=0), rows.size)
         ctx, mf = get_context(), cl.mem_flags
         up = lambda a, t=np.float64: cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,  # noqa: E731
                                                hostbuf=np.ascontiguousarray(a, dtype=t))
         self.n_psi = psi.size
         self.mass, self.cp, self.sp = up(mass[rows]), up(np.cos(psi)), up(np.sin(psi))
         self.dirs, self.trig = up(w), up(np.stack([st[rows], ct[rows]], axis=1))
-        self.arcs = up(arcs, np.int32)
+        self.arcs, self.start = up(arcs, np.int32), up(start, np.int32)
         self.q = cl.Buffer(ctx, mf.READ_WRITE, rows.size * 3 * (psi.size + 1) * 8)
         self.h, self.g = cl.Buffer(ctx, mf.READ_ONLY, psi.size * 8), cl.Buffer(ctx, mf.READ_ONLY, rows.size * 8)
         self.out = cl.Buffer(ctx, mf.WRITE_ONLY, w.shape[0] * 8)
@@ -492,7 +495,7 @@ class _BackfacingRule:
         self.prefix.set_args(self.mass, self.cp, self.sp, self.h, self.g, np.int32(psi.size), self.q)
         self.table = cl.Kernel(program, "kes_backfacing_table")
         self.table.set_args(self.dirs, self.trig, self.arcs, self.q, np.int32(rows.size), np.int32(psi.size),
-                            self.out)
+                            self.start, self.out)
         self.lock = threading.Lock()
 
     def sums(self, cv: KesCurves) -> np.ndarray:
@@ -510,7 +513,7 @@ class _BackfacingRule:
             cl.enqueue_copy(q, self.h, h, is_blocking=False)
             cl.enqueue_copy(q, self.g, g, is_blocking=False)
             cl.enqueue_nd_range_kernel(q, self.prefix, (self.rows.size,), None)
-            cl.enqueue_nd_range_kernel(q, self.table, (MASK_NT * MASK_NP,), None)
+            cl.enqueue_nd_range_kernel(q, self.table, (MASK_NT * MASK_NP,), (MASK_NP,))
             cl.enqueue_copy(q, out, self.out)  # blocking: after the writes, in queue order
         return out
 

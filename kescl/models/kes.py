@@ -427,8 +427,9 @@ def _normalisation(key: tuple) -> float:
     split, mass, plain = _z_split(key[: len(SHAPE_PARAMS)])
     if cv.a == 0.0:
         return 2.0 * plain
-    # einsum, not BLAS (whose threads contend with the OpenCL device's during a fit: losses.py)
-    leaf = np.einsum("t,tp,p->", split.g(cv), mass, split.sin4 ** cv.c)
+    # einsum, not BLAS (whose threads contend with the OpenCL device's during a fit: losses.py);
+    # two contractions, not one over three operands (which einsum loops over naively: 4x slower)
+    leaf = np.einsum("t,t->", split.g(cv), np.einsum("tp,p->t", mass, split.sin4 ** cv.c))
     return float(2.0 * (plain + cv.a * leaf))  # psi over [0, pi): x2 by the period
 
 
@@ -613,9 +614,14 @@ class _KesBase(Model):
             raise KesclError(f"{self.source}: the KES curves reach beyond theta_h = 90 degrees; "
                              "drop nodes or reduce theta_h_step_deg.")
 
+    @cached_property
+    def _distribution(self) -> tuple:
+        # the caches' key, made once per model (pack reads the curves, Z and the Smith table)
+        return _distribution_key(self.params)
+
     @property
     def curves(self) -> KesCurves:
-        return curves_of(self.params)
+        return _curves(self._distribution)
 
     @property
     def mirror_symmetric(self) -> bool:
@@ -736,7 +742,7 @@ class KesMicrofacet(_KesBase):
 
     @cached_property
     def z(self) -> float:
-        return normalisation(self.params)
+        return _normalisation(self._distribution)
 
     @property
     def smith(self) -> bool:
@@ -754,7 +760,7 @@ class KesMicrofacet(_KesBase):
     @cached_property
     def backfacing(self) -> np.ndarray:
         """The Smith table B(theta, phi) (zeros for V-cavity masking, which reads none)."""
-        return backfacing_area(self.params) if self.smith else np.zeros((MASK_NT, MASK_NP + 1))
+        return _backfacing_table(self._distribution) if self.smith else np.zeros((MASK_NT, MASK_NP + 1))
 
     @classmethod
     def seed_factor_follows_curves(cls, params: dict) -> bool:

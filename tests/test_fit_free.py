@@ -189,7 +189,11 @@ def test_losses_follow_their_formulas():
     }
     assert (np.abs(r) > s).any() and (np.abs(r) < s).any()   # both branches of Huber are exercised
     for name in LOSSES:
-        assert get_loss(name).prepare(m, ci)(f) == pytest.approx(want[name], rel=1e-12)
+        prepared = get_loss(name).prepare(m, ci)
+        assert prepared(f) == pytest.approx(want[name], rel=1e-12)
+        # the fit's path: the kernel's (3, N) planes, in float64 and float32, twice (kept buffers)
+        for planes in (f.T.copy(), f.T.astype(np.float32), f.T.copy()):
+            assert prepared.of_planes(planes) == pytest.approx(prepared(planes.T.astype(np.float64)), rel=1e-13)
 
 
 def test_score_metrics_follow_their_formulas():

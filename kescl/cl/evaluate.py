@@ -34,10 +34,15 @@ class DirectionEvaluator:
         self._out = cl.Buffer(ctx, mf.WRITE_ONLY, max(self.n, 1) * 3 * np.dtype(self.dtype).itemsize)
 
     def __call__(self, packed: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(self.planes(packed).T, dtype=np.float64)  # the caller's own (n, 3) array
+
+    def planes(self, packed: np.ndarray) -> np.ndarray:
+        """The values as the kernel writes them: (3, n) planes in the evaluator's precision
+        (the fit's loss reads them so, PreparedLoss.of_planes: no transposed copy)."""
         import pyopencl as cl
 
         if self.n == 0:
-            return np.zeros((0, 3))
+            return np.zeros((3, 0), dtype=self.dtype)
         q = get_queue()
         p = np.ascontiguousarray(packed, dtype=self.dtype)
         # A fresh small buffer per call: creating it copies p on the host, where rewriting
@@ -46,7 +51,7 @@ class DirectionEvaluator:
         self._kernel(q, (self.n,), None, self._wi, self._wo, pbuf, self._out, np.int32(self.n))
         planes = np.empty((3, self.n), dtype=self.dtype)
         cl.enqueue_copy(q, planes, self._out)
-        return np.ascontiguousarray(planes.T, dtype=np.float64)  # the caller's own (n, 3) array
+        return planes
 
 
 def evaluate(model: Model, wi: np.ndarray, wo: np.ndarray, precision: str = "float64") -> np.ndarray:

@@ -74,9 +74,10 @@ class PreparedLoss:
         self.target = self._transform(measured)
         self.m = measured.size
         self._buf = np.empty_like(measured)
+        self._planes: tuple | None = None   # (scale, target, buffer, robust scale) as (3, N) planes
 
-    def _transform(self, f: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        out = np.multiply(f, self.scale, out=out)
+    def _transform(self, f: np.ndarray, out: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
+        out = np.multiply(f, self.scale if scale is None else scale, out=out)
         if self.log:
             # log(1 + x) rather than log1p: NumPy vectorises log and not log1p (5x here);
             # x >= 0, so the absolute error of the result stays at rounding level.
@@ -97,6 +98,22 @@ class PreparedLoss:
             # spinning after the kernel, and a dot of 100k values took 12-47 ms instead of 0.3
             return float(np.einsum("i,i->", flat, flat)) / self.m
         return float(np.sum(robust_rho(flat, self.robust, self.robust_scale))) / self.m
+
+    def of_planes(self, planes: np.ndarray) -> float:
+        """The loss of model values given as (3, N) planes, float32 or float64 (the fit kernel's
+        layout, kescl.cl.evaluate): the loss of ``planes.T`` without transposing it into a new
+        array, the same terms (computed in float64) summed in another order."""
+        if self._planes is None:
+            t = lambda a: np.ascontiguousarray(a.T)  # noqa: E731
+            rs = t(self.robust_scale.reshape(self.scale.shape)).ravel() if self.robust else None
+            self._planes = (t(self.scale), t(self.target), np.empty(self.scale.shape[::-1]), rs)
+        scale, target, buf, robust_scale = self._planes
+        r = self._transform(planes, out=buf, scale=scale)
+        np.subtract(r, target, out=r)
+        flat = r.ravel()
+        if self.robust is None:
+            return float(np.einsum("i,i->", flat, flat)) / self.m   # einsum, not BLAS: see __call__
+        return float(np.sum(robust_rho(flat, self.robust, robust_scale))) / self.m
 
 
 def robust_rho(r: np.ndarray, kind: str, s) -> np.ndarray:

@@ -60,8 +60,7 @@ class Objective:
         except KesclError:  # a joint constraint the box does not encode
             self.refused += 1
             return PENALTY
-        f = self.evaluator(model.pack())
-        loss = self.loss(f)
+        loss = self.loss.of_planes(self.evaluator.planes(model.pack()))
         if not math.isfinite(loss):
             self.refused += 1
             return PENALTY

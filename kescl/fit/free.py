@@ -12,8 +12,9 @@ Stages (all in the unit box of :mod:`kescl.fit.space`):
    and the next best global points, each at least START_SEPARATION from the
    others (multi-start).
 3. On captures larger than LOCAL_SAMPLES, a polish on all samples, with the
-   local algorithm starting with small steps, of the first start's result and
-   of any later one that beats it on the stride, in float32 (POLISH_FLOAT32);
+   local algorithm starting with small steps, of the first start's result (at
+   once) and of the best later one, where it beats the first on the stride, in
+   float32 (POLISH_FLOAT32);
    then the best of them polished once more in float64, so the fit's loss and
    parameters are float64's (a caller comparing several fits asks for none,
    ``final_polish=False``, and polishes the one it keeps: :func:`polish`).
@@ -294,8 +295,8 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
     full.value(starts[0])  # the fit's loss at its first start, whatever budget is left
 
     # 2. Multi-start local stage, per channel, on a larger stride (all samples in small captures),
-    # 3. each start's result polished on every sample when the stride is not all of them and the
-    #    result beats the earlier starts' (the first start's always is: it reaches a good fit soonest).
+    # 3. the first start's result and the best later one polished on every sample when the stride is
+    #    not all of them (see below).
     index = _stride(samples.n, LOCAL_SAMPLES)
     coarse = index.size < samples.n
     lobj = Objective(space, samples.subset(index), loss, clock=t0, on_eval=watch) if coarse else full
@@ -306,7 +307,16 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
         objectives.append(lobj)
     if pobj is not full:
         objectives.append(pobj)
-    best_coarse = best_local = float("inf")
+    def polish_start(i: int, x: np.ndarray) -> None:
+        stage = {"stage": f"polish {i + 1}", "algorithm": optimizer.local_alg, "dimensions": space.k,
+                 "samples": samples.n, "rgb": rgb, "precision": pobj.precision}
+        ftol = POLISH_FLOAT32_FTOL_REL if pobj is not full else None
+        make = lambda: _local_opt(optimizer.local_alg, space.k, pobj, POLISH_INITIAL_STEP, ftol)  # noqa: E731
+        _run_local(make, pobj, x, stage, deadline, running, lambda loss: loss <= pobj.best_loss)
+        stages.append(stage)
+
+    best_local = first_coarse = float("inf")
+    rest: tuple[float, int, np.ndarray] | None = None   # the best later start on the stride
     for i, x0 in enumerate(starts):
         if past_deadline():
             break
@@ -318,15 +328,18 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
         _run_local(make, lobj, x0, stage, deadline, running, lambda loss: loss <= best_local)
         best_local = min(best_local, stage["loss"])
         stages.append(stage)
-        if not coarse or lobj.run_best_x is None or lobj.run_best_loss >= best_coarse or past_deadline():
+        if not coarse or lobj.run_best_x is None or past_deadline():
             continue
-        best_coarse = lobj.run_best_loss
-        stage = {"stage": f"polish {i + 1}", "algorithm": optimizer.local_alg, "dimensions": space.k,
-                 "samples": samples.n, "rgb": rgb, "precision": pobj.precision}
-        ftol = POLISH_FLOAT32_FTOL_REL if pobj is not full else None
-        make = lambda: _local_opt(optimizer.local_alg, space.k, pobj, POLISH_INITIAL_STEP, ftol)  # noqa: E731
-        _run_local(make, pobj, lobj.run_best_x, stage, deadline, running, lambda loss: loss <= pobj.best_loss)
-        stages.append(stage)
+        if i == 0:          # polished at once: a fit stopped by its budget has a polished result soonest
+            first_coarse = lobj.run_best_loss
+            polish_start(i, lobj.run_best_x)
+        elif lobj.run_best_loss < first_coarse and (rest is None or lobj.run_best_loss < rest[0]):
+            rest = (lobj.run_best_loss, i, lobj.run_best_x)
+    # The later starts: only the best on the stride is polished, where it beats the first there
+    # (polishing each start that improved on the earlier ones cost the default kes-microfacet
+    # fit of a 33,540-sample capture a third of its polish evaluations, for the same losses).
+    if rest is not None and not past_deadline():
+        polish_start(rest[1], rest[2])
     pending = False
     if pobj is not full and pobj.best_x is not None:
         if final_polish:

@@ -12,9 +12,8 @@ Stages (all in the unit box of :mod:`kescl.fit.space`):
    and the next best global points, each at least START_SEPARATION from the
    others (multi-start).
 3. On captures larger than LOCAL_SAMPLES, a polish on all samples, with the
-   local algorithm starting with small steps, of the first start's result (at
-   once) and of the best later one, where it beats the first on the stride, in
-   float32 (POLISH_FLOAT32);
+   local algorithm starting with small steps, of the best start's result on the
+   stride and of any within POLISH_MARGIN of it, in float32 (POLISH_FLOAT32);
    then the best of them polished once more in float64, so the fit's loss and
    parameters are float64's (a caller comparing several fits asks for none,
    ``final_polish=False``, and polishes the one it keeps: :func:`polish`).
@@ -72,6 +71,7 @@ COARSE_FTOL_REL = 1e-4     # local stage on a stride: its optimum lies a few % o
 # fits show themselves when sums are reordered at 1e-16 (BENCHMARKS.md).
 POLISH_FLOAT32 = True
 POLISH_FLOAT32_FTOL_REL = 1e-7
+POLISH_MARGIN = 0.01       # starts within this (relative) of the best on the stride are polished too
 GLOBAL_EVALS_PER_DIM = 40
 LOCAL_EVALS_PER_DIM = 100
 LOCAL_FTOL_REL = 1e-9
@@ -295,8 +295,8 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
     full.value(starts[0])  # the fit's loss at its first start, whatever budget is left
 
     # 2. Multi-start local stage, per channel, on a larger stride (all samples in small captures),
-    # 3. the first start's result and the best later one polished on every sample when the stride is
-    #    not all of them (see below).
+    # 3. the best starts' results polished on every sample when the stride is not all of them
+    #    (see below).
     index = _stride(samples.n, LOCAL_SAMPLES)
     coarse = index.size < samples.n
     lobj = Objective(space, samples.subset(index), loss, clock=t0, on_eval=watch) if coarse else full
@@ -315,8 +315,8 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
         _run_local(make, pobj, x, stage, deadline, running, lambda loss: loss <= pobj.best_loss)
         stages.append(stage)
 
-    best_local = first_coarse = float("inf")
-    rest: tuple[float, int, np.ndarray] | None = None   # the best later start on the stride
+    best_local = float("inf")
+    coarse_results: list[tuple[float, int, np.ndarray]] = []   # each start's best on the stride
     for i, x0 in enumerate(starts):
         if past_deadline():
             break
@@ -328,18 +328,20 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
         _run_local(make, lobj, x0, stage, deadline, running, lambda loss: loss <= best_local)
         best_local = min(best_local, stage["loss"])
         stages.append(stage)
-        if not coarse or lobj.run_best_x is None or past_deadline():
-            continue
-        if i == 0:          # polished at once: a fit stopped by its budget has a polished result soonest
-            first_coarse = lobj.run_best_loss
-            polish_start(i, lobj.run_best_x)
-        elif lobj.run_best_loss < first_coarse and (rest is None or lobj.run_best_loss < rest[0]):
-            rest = (lobj.run_best_loss, i, lobj.run_best_x)
-    # The later starts: only the best on the stride is polished, where it beats the first there
-    # (polishing each start that improved on the earlier ones cost the default kes-microfacet
-    # fit of a 33,540-sample capture a third of its polish evaluations, for the same losses).
-    if rest is not None and not past_deadline():
-        polish_start(rest[1], rest[2])
+        if coarse and lobj.run_best_x is not None:
+            coarse_results.append((lobj.run_best_loss, i, lobj.run_best_x))
+    # Polished on all samples: the best start on the stride, and any other within POLISH_MARGIN of
+    # it there (a stride's optimum lies a fraction of a percent of loss off the full one, which may
+    # reorder close starts); farther ones are left (polishing every start that improved on the
+    # earlier ones cost the default kes-microfacet fit of a 33,540-sample capture half of its
+    # evaluations, for the same losses).
+    coarse_results.sort(key=lambda t: t[0])
+    for loss_i, i, x in coarse_results:
+        if loss_i > coarse_results[0][0] * (1.0 + POLISH_MARGIN) or past_deadline():
+            break
+        polish_start(i, x)
+    if coarse_results and pobj.best_x is None:   # the budget left no polish: the best start as it is
+        full.value(coarse_results[0][2])
     pending = False
     if pobj is not full and pobj.best_x is not None:
         if final_polish:

@@ -406,3 +406,40 @@ def test_a_default_kes_microfacet_fit_polishes_in_float64_only_the_fit_it_keeps(
     space = ParameterSpace(type(model), model.params, [], True)
     assert Objective(space, prep.samples, prep.loss).value(np.zeros(0)) == pytest.approx(fit["loss"]["value"],
                                                                                          rel=1e-13)
+
+
+def test_a_fit_from_a_shared_global_stage_is_the_fit_that_runs_its_own(monkeypatch):
+    """free_mode.global_search is stage 1 alone: a fit given its points (global_ranked) from the
+    same start takes the same local starts and ends at the same parameters and loss as the fit
+    that runs its own global stage, without its evaluations."""
+    monkeypatch.setattr(free_mode, "GLOBAL_SAMPLES", 256)
+    monkeypatch.setattr(free_mode, "LOCAL_SAMPLES", 512)
+    caps = [fabric_capture(SPECULAR_POSES), fabric_capture(HALF_PLAN[::2], noise=0.01, seed=6)]
+    prep = prepare_fit(caps, "kes-microfacet", fix={"masking": "v-cavity"})
+    args = (prep.cls, prep.params, prep.free, prep.samples, prep.loss, prep.optimizer)
+    own = free_mode.optimise(*args, rgb_per_channel=prep.per_channel)
+    found = free_mode.global_search(*args)
+    shared = free_mode.optimise(*args, rgb_per_channel=prep.per_channel, global_ranked=found["ranked"])
+    assert [s["stage"] for s in found["stages"]] == ["global"] and found["stages"][0] == own["stages"][0]
+    assert shared["stages"] == own["stages"][1:]
+    assert shared["loss"] == own["loss"]
+    for k, v in own["params"].items():
+        assert np.array_equal(shared["params"][k], v), k
+    assert shared["evaluations"] + found["evaluations"] == own["evaluations"]
+
+
+def test_the_maskings_share_one_global_stage_and_each_descends_on_its_own(monkeypatch):
+    """A default kes-microfacet fit runs one global stage, in v-cavity (no Smith table per
+    distribution: Model.shared_search_choices), and both maskings take their local starts from it;
+    each masking then has its own local stages and polishes."""
+    monkeypatch.setattr(free_mode, "GLOBAL_SAMPLES", 256)
+    monkeypatch.setattr(free_mode, "LOCAL_SAMPLES", 512)
+    caps = [fabric_capture(SPECULAR_POSES), fabric_capture(HALF_PLAN[::2], noise=0.01, seed=6)]
+    model, prov = fit_model(caps, "kes-microfacet", progress=False)
+    stages = prov["fit"]["stages"]
+    globals_ = [s for s in stages if s["stage"] == "global"]
+    assert len(globals_) == 1 and globals_[0]["shared"] and globals_[0]["masking"] == "v-cavity"
+    assert stages[0]["stage"] == "global"
+    for masking in ("smith", "v-cavity"):
+        own = [s["stage"] for s in stages if s["masking"] == masking and not s.get("shared")]
+        assert "local 1" in own and any(st.startswith("polish") for st in own), masking

@@ -367,13 +367,15 @@ def _smallest_fresnel(p: FitProblem, params: dict, name: str, start: float) -> d
 
 
 def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
-                     spec: SpecularSeed | None) -> dict:
+                     spec: SpecularSeed | None, global_ranked=None) -> dict:
     """One optimisation from ``params``; in seed mode, rounds until the curves' diffuse is the fitted one.
 
     Without the final float64 polish (``pending_polish`` in the result: :func:`_polish_kept`): the
     rounds and the choices compare float32-polished fits by their float64 loss, and only the fit
     kept is polished in float64 (each was polished once per round and per choice: a third to half
     of a default kes-microfacet fit's time on a 33,540-sample capture went to polishes not kept).
+    ``global_ranked``: the first round's local starts from a global stage the choices share
+    (free_mode.global_search) instead of its own.
     """
     opt, rounds, evaluations, refused, stages = p.optimizer, [], 0, 0, []
     built_at = float(np.mean(params[p.cls.diffuse_param])) if spec is not None else None
@@ -381,7 +383,8 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
     for r in range(SEED_DIFFUSE_ROUNDS if spec is not None else 1):
         result = free_mode.optimise(p.cls, params, p.free, p.samples, p.loss, opt, seed=seed,
                                     rgb_per_channel=p.per_channel, max_time=max_time,  # since t0
-                                    on_eval=lambda n: bar.update(1), t0=t0, final_polish=False)
+                                    on_eval=lambda n: bar.update(1), t0=t0, final_polish=False,
+                                    global_ranked=global_ranked if r == 0 else None)
         evaluations += result["evaluations"]
         refused += result["refused"]
         stages += [{**st, "round": r + 1} for st in result["stages"]] if spec is not None else result["stages"]
@@ -425,6 +428,23 @@ def _optimise_rounds(p: FitProblem, params: dict, seed: int, bar, max_time, t0,
             "refused": refused, "stages": stages, "free": free}
 
 
+def _shared_search(p: FitProblem, trials: list, seed: int, bar, max_time, t0) -> dict | None:
+    """One global stage for every value of the choices a fit tries (None where it tries one, or
+    the optimiser has no global stage): the basin search on a stride finds the starts, and each
+    value's fit then descends from them to its own optimum (local stages, polishes, seed rounds),
+    so the values are compared at optima of their own, from the same starts. It evaluates in the
+    model's ``shared_search_choices`` (else the first value tried), at that value's start."""
+    if len(trials) < 2 or not p.optimizer.global_alg:
+        return None
+    want = p.cls.shared_search_choices
+    choice, start, _ = next((t for t in trials if all(t[0].get(k, v) == v for k, v in want.items())),
+                            trials[0])
+    found = free_mode.global_search(p.cls, start, p.free, p.samples, p.loss, p.optimizer, seed=seed,
+                                    max_time=max_time, on_eval=lambda n: bar.update(1), t0=t0)
+    stages = [{**st, "shared": True, **({"round": 1} if p.seed is not None else {})} for st in found["stages"]]
+    return {**found, "choice": choice, "stages": stages}
+
+
 def _polish_kept(p: FitProblem, run: dict, bar, max_time, t0) -> None:
     """The float64 polish :func:`_optimise_rounds` left out, of the fit kept (in place)."""
     result = run["result"]
@@ -455,10 +475,12 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
     names = list(p.choose or {})
     tried = []
     try:
-        for values in itertools.product(*(p.choose[n] for n in names)):
-            choice = dict(zip(names, values))
-            start, spec = _trial_start(p, choice)
-            run = _optimise_rounds(p, start, seed, bar, max_time, t0, spec)
+        choices = [dict(zip(names, values)) for values in itertools.product(*(p.choose[n] for n in names))]
+        trials = [(choice, *_trial_start(p, choice)) for choice in choices]
+        shared = _shared_search(p, trials, seed, bar, max_time, t0)
+        for choice, start, spec in trials:
+            run = _optimise_rounds(p, start, seed, bar, max_time, t0, spec,
+                                   shared["ranked"] if shared else None)
             tried.append((choice, run, spec))
         cv, rule, cv_evaluations = (_cross_validated(p, tried, seed, bar, max_time, t0) if len(tried) > 1
                                     else (None, "", 0))
@@ -496,6 +518,8 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
         extra = [({**best[0], "freed": name}, redo)]
     result, rounds, built_at = run["result"], run["rounds"], run["built_at"]
     runs = [(choice, r) for choice, r, _ in tried] + extra
+    if shared:   # the global stage the choices shared, first, under the values it evaluated in
+        runs.insert(0, (shared["choice"], shared))
     evaluations = sum(r["evaluations"] for _, r in runs) + cv_evaluations
     refused = sum(r["refused"] for _, r in runs)
     stages = [{**st, **choice} for choice, r in runs for st in r["stages"]]

@@ -223,16 +223,75 @@ def _final_polish(run: _Run, space, full: Objective, x0, optimizer: Optimizer, s
     stages.append(stage)
 
 
+def _global_free(space: ParameterSpace) -> list[str]:
+    """The parameters the global stage searches: every free one but the curve nodes."""
+    return [n for n in dict.fromkeys(c.name for c in space.coords if not c.local_only)]
+
+
+def _global_stage(run: _Run, model_cls, start: dict, gfree: list[str], samples: Samples, loss: Loss,
+                  optimizer: Optimizer, stages: list, traces: list, objectives: list) -> list[np.ndarray]:
+    """Stage 1, achromatic, curves held, on a stride of the samples: every point it evaluated (in
+    its own box, :func:`_global_free` achromatic), best first."""
+    gspace = ParameterSpace(model_cls, start, gfree, rgb_per_channel=False)
+    index = _stride(samples.n, GLOBAL_SAMPLES)
+    gobj = Objective(gspace, samples.subset(index), loss, clock=run.t0, on_eval=run.watch)
+    objectives.append(gobj)
+    history: list[tuple[float, np.ndarray]] = []
+
+    def recorded(x, grad):  # every global point, for choosing distinct local starts
+        fx = gobj(x, grad)
+        history.append((fx, np.array(x)))
+        return fx
+
+    k = gspace.k
+    opt = nlopt.opt(GLOBAL[optimizer.global_alg], k)
+    opt.set_lower_bounds(np.zeros(k))
+    opt.set_upper_bounds(np.ones(k))
+    opt.set_min_objective(recorded)
+    opt.set_maxeval(GLOBAL_EVALS_PER_DIM * (k + 1))
+    if optimizer.global_alg == "G_MLSL_LDS":
+        inner = nlopt.opt(LOCAL[optimizer.local_alg], k)
+        inner.set_ftol_rel(MLSL_INNER_FTOL_REL)
+        inner.set_maxeval(LOCAL_EVALS_PER_DIM * (k + 1) // 4)
+        opt.set_local_optimizer(inner)
+    stage = {"stage": "global", "algorithm": optimizer.global_alg, "dimensions": k,
+             "samples": int(index.size), "rgb": "achromatic", "precision": gobj.precision}
+    _run(opt, gobj, gspace.encode(start), stage, run.deadline, run.running)
+    stages.append(stage)
+    if index.size == samples.n:  # the global stage saw every sample: its losses are the fit's
+        traces.append(gobj.trace)
+    return [x for _, x in sorted(history, key=lambda t: t[0])]
+
+
+def global_search(model_cls, start: dict, free: list[str], samples: Samples, loss: Loss, optimizer: Optimizer,
+                  seed: int = 0, max_time: float | None = None, on_eval=None, t0: float | None = None) -> dict:
+    """Stage 1 alone, for several fits to share (:func:`optimise`'s ``global_ranked``): fits of one
+    model that differ only in a choice (kes-microfacet's masking) take their local starts from one
+    basin search instead of one each. Returns ``ranked`` (the points, best first), its stage record
+    and its evaluation and refusal counts."""
+    run = _Run(max_time, on_eval, t0)
+    nlopt.srand(seed)
+    stages: list = []
+    objectives: list = []
+    gfree = _global_free(ParameterSpace(model_cls, start, free, rgb_per_channel=False))
+    ranked = (_global_stage(run, model_cls, start, gfree, samples, loss, optimizer, stages, [], objectives)
+              if optimizer.global_alg and gfree else [])
+    return {"ranked": ranked, "stages": stages, "evaluations": run.total["evaluations"],
+            "refused": sum(o.refused for o in objectives)}
+
+
 def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Loss, optimizer: Optimizer,
              seed: int = 0, rgb_per_channel: bool = True, max_time: float | None = None,
-             on_eval=None, t0: float | None = None, final_polish: bool = True) -> dict:
+             on_eval=None, t0: float | None = None, final_polish: bool = True,
+             global_ranked: list[np.ndarray] | None = None) -> dict:
     """Minimise ``loss`` over the ``free`` parameters from ``start``; returns the best parameters and a record.
 
     ``t0`` (a time.perf_counter() value) is the clock of the trace, by default now.
     ``final_polish=False`` leaves out stage 3's float64 polish: the result is the float32 polishes'
     best point with its float64 loss, and ``pending_polish`` says a float64 polish
     (:func:`polish`) would follow, for a caller that compares several fits and polishes the one
-    it keeps.
+    it keeps. ``global_ranked``: a shared global stage's points (:func:`global_search`, over the
+    same free parameters), which take the place of this fit's own.
     """
     run = _Run(max_time, on_eval, t0)
     t0, deadline, running, total = run.t0, run.deadline, run.running, run.total
@@ -250,42 +309,17 @@ def optimise(model_cls, start: dict, free: list[str], samples: Samples, loss: Lo
     objectives = [full]
     rgb = "per channel" if rgb_per_channel else "achromatic"
 
-    # 1. Global stage: achromatic, curves held, on a stride of the samples.
+    # 1. Global stage: achromatic, curves held, on a stride of the samples (or a shared one's points).
     starts: list[np.ndarray] = []
-    gfree = [n for n in dict.fromkeys(c.name for c in space.coords if not c.local_only)]
-    if optimizer.global_alg and gfree:
+    gfree = _global_free(space)
+    ranked = global_ranked
+    if ranked is None and optimizer.global_alg and gfree:
+        ranked = _global_stage(run, model_cls, start, gfree, samples, loss, optimizer, stages, traces, objectives)
+    if ranked:
         gspace = ParameterSpace(model_cls, start, gfree, rgb_per_channel=False)
-        index = _stride(samples.n, GLOBAL_SAMPLES)
-        gobj = Objective(gspace, samples.subset(index), loss, clock=t0, on_eval=watch)
-        objectives.append(gobj)
-        history: list[tuple[float, np.ndarray]] = []
-
-        def recorded(x, grad):  # every global point, for choosing distinct local starts
-            fx = gobj(x, grad)
-            history.append((fx, np.array(x)))
-            return fx
-
-        k = gspace.k
-        opt = nlopt.opt(GLOBAL[optimizer.global_alg], k)
-        opt.set_lower_bounds(np.zeros(k))
-        opt.set_upper_bounds(np.ones(k))
-        opt.set_min_objective(recorded)
-        opt.set_maxeval(GLOBAL_EVALS_PER_DIM * (k + 1))
-        if optimizer.global_alg == "G_MLSL_LDS":
-            inner = nlopt.opt(LOCAL[optimizer.local_alg], k)
-            inner.set_ftol_rel(MLSL_INNER_FTOL_REL)
-            inner.set_maxeval(LOCAL_EVALS_PER_DIM * (k + 1) // 4)
-            opt.set_local_optimizer(inner)
-        stage = {"stage": "global", "algorithm": optimizer.global_alg, "dimensions": k,
-                 "samples": int(index.size), "rgb": "achromatic", "precision": gobj.precision}
-        _run(opt, gobj, gspace.encode(start), stage, deadline, running)
-        stages.append(stage)
-        if index.size == samples.n:  # the global stage saw every sample: its losses are the fit's
-            traces.append(gobj.trace)
         # Best global point first, then the fit's own starting point (defaults, --init: on the
         # KES correction's rugged exponents it led to a better basin than the global stage's
         # cluster for some seeds), then the next best global points.
-        ranked = [x for _, x in sorted(history, key=lambda t: t[0])]
         starts = [space.encode(gspace.decode(x)) for x in
                   _distinct(ranked[:1] + [gspace.encode(start)] + ranked[1:], optimizer.starts)]
     if not starts:

@@ -180,6 +180,9 @@ class Model:
     curve_step_param: ClassVar[str | None] = None
     curves_normalised: ClassVar[bool] = False         # a normalised distribution: only their shape matters
     seed_neutral: ClassVar[dict] = {}                 # values giving the form's specular-plane factor
+    # Where a fit tries every value of the choices, one global stage (a basin search on a stride)
+    # gives every value's local starts; it evaluates in these values (by default the first tried)
+    shared_search_choices: ClassVar[dict[str, str]] = {}
 
     @classmethod
     def seed_factor_follows_curves(cls, params: dict) -> bool:

@@ -729,6 +729,9 @@ class KesMicrofacet(_KesBase):
     choices = (Param.choice("masking", MASKING, DEFAULT_MASKING, "shadowing-masking: smith "
                             "(height-correlated, from D's own projected area) or v-cavity"),)
     earlier_choice_defaults = {1: {"masking": "v-cavity"}}  # the default until model files of version 2
+    # V-cavity needs no Smith table for each new distribution: its evaluations on the global stage's
+    # stride cost a third of Smith's (the starts it finds serve both maskings, fitter.run_fit)
+    shared_search_choices = {"masking": "v-cavity"}
     fresnel_params = ("eta",)
     energy_budget = ("specular", "diffuse", 1.0)
     curves_normalised = True

@@ -96,7 +96,8 @@ def test_forced_stop_and_roundoff_keep_the_best_point():
 
 def test_time_budget_returns_a_valid_model():
     cap = fabric_capture(HALF_PLAN, noise=0.01)
-    model, prov = fit_model([cap], "ggx-aniso", max_time=0.3, progress=False)
+    # (the whole fit takes ~0.34 s here now: a budget of 0.3 s could end between two stages)
+    model, prov = fit_model([cap], "ggx-aniso", max_time=0.05, progress=False)
     assert prov["fit"]["wall_s"] < 3.0
     assert any(s["result"] in ("FORCED_STOP", "MAXTIME_REACHED") for s in prov["fit"]["stages"])
     assert math.isfinite(prov["fit"]["loss"]["value"])

@@ -23,6 +23,16 @@ MODES = ("auto", "seed", "free")
 RGB_MODES = ("auto", "per-channel", "achromatic")
 FRESNEL_MIN_THETA_D_SPAN_DEG = 5.0   # below this the Fresnel index only rescales (degenerate with specular)
 LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to inform the four-leaf correction
+# The leaf's sharpness c (|sin 4 psi|^c, Model.leaf_shape_param) is shaped only by samples between
+# the leaf's zeros and its peaks: at |sin 4 psi| = 1 the factor is 1 for every c, near 0 it is 0.
+# Where fewer than LEAF_SHAPE_MIN_SHARE of the tilted samples lie in LEAF_SHAPE_BAND, c is held at
+# its start. The specular-plus plan has 11 of its 188 tilted samples there (its D-optimal design,
+# made at c = 50, put the leaf's poses on its peaks: 49 at |sin 4 psi| >= 0.99), and fitted free c
+# went to its bound 64 on the satin, a spike that switched the correction on at those poses alone
+# (loss 0.0575; held at 2, 0.0582) and left the held-out RMS decades at the 116-sample fit's
+# (0.270; held at 2, 0.252). The reduced full plan has 60 % of its tilted samples in the band.
+LEAF_SHAPE_BAND = (0.1, 0.9)
+LEAF_SHAPE_MIN_SHARE = 0.25
 # Seed mode takes the diffuse out of the curves by alternation: fit with the curves built at a
 # diffuse d, rebuild them at the next d, refit (local, from the last result) until the fitted
 # channel-mean diffuse g(d) and d agree within SEED_DIFFUSE_TOL. The first d is the largest the
@@ -100,6 +110,14 @@ def _held_by_data(cls, samples, free: list[str]) -> dict:
                 if c in free:
                     held[c] = ("every sample lies on the four measured orientations, where the "
                                "four-leaf correction vanishes")
+        elif cls.leaf_shape_param in free:
+            lo, hi = LEAF_SHAPE_BAND
+            share = float(np.mean((sin4 >= lo) & (sin4 <= hi)))
+            if share < LEAF_SHAPE_MIN_SHARE:
+                held[cls.leaf_shape_param] = (
+                    f"{share:.0%} of the tilted samples have |sin 4 psi| between {lo:g} and {hi:g}, "
+                    f"fewer than {LEAF_SHAPE_MIN_SHARE:.0%}: at the leaf's peaks its sharpness changes "
+                    f"nothing, so the samples there cannot shape it")
     return held
 
 

@@ -153,6 +153,7 @@ class Model:
     diffuse_param: ClassVar[str | None] = "diffuse"   # the Lambertian albedo rho_d, RGB
     fresnel_params: ClassVar[tuple[str, ...]] = ()    # only a spread of theta_d identifies them
     leaf_params: ClassVar[tuple[str, ...]] = ()       # vanish at the four measured orientations
+    leaf_shape_param: ClassVar[str | None] = None     # of leaf_params, the exponent of |sin 4 psi|
     # (param, other, total): param <= total - other per channel, kept by reparametrising the box
     energy_budget: ClassVar[tuple[str, str, float] | None] = None
     # Seed mode (kescl.fit.seed) builds these curves from specular-plane samples, one per

@@ -581,6 +581,7 @@ class _KesBase(Model):
     curve_step_param = "theta_h_step_deg"
     seed_neutral = {"diffuse": [0.0] * 3, "specular": [1.0] * 3, "correction_a": 0.0}
     leaf_params = ("correction_a", "correction_b", "correction_c")
+    leaf_shape_param = "correction_c"
 
     def _check_joint(self, params):
         lengths = {n: len(params[n]) for n in CURVE_NAMES}

@@ -199,5 +199,7 @@ def test_specular_plus_capture_fits_curves_from_the_plane_and_the_rest_from_all(
     fit = json.loads(out.read_text())["provenance"]["fit"]
     assert fit["samples"] == 200 and fit["captures"][0]["plan"] == "specular-plus"
     assert fit["seed_curves"]["specular_plane_samples"] == {"0": 29, "45": 29, "90": 29, "135": 29}
-    assert fit["held"] == {}                                   # eta and the correction come from all 200
-    assert "eta" in fit["free"] and "correction_a" in fit["free"]
+    # eta and the correction come from all 200, but for the leaf's sharpness: few of the poses lie
+    # between the leaf's zeros and peaks (formats/losses.md)
+    assert set(fit["held"]) == {"correction_c"}
+    assert "eta" in fit["free"] and "correction_a" in fit["free"] and "correction_b" in fit["free"]

@@ -327,6 +327,49 @@ def test_on_the_specular_plane_an_uncapped_specular_leaves_the_fresnel_index_hel
     assert prov["fit"]["error"]["rel_err"] < 0.01
 
 
+def _tilted_leaf_share(cap):
+    """The share of a capture's tilted samples (theta_h > 1 degree) with 0.1 <= |sin 4 psi| <= 0.9."""
+    from kescl.fit.samples import pool
+    from kescl.fit.seed import sample_angles
+
+    s = pool([cap])
+    ang = sample_angles(s.wi, s.wo)
+    tilted = ang["theta_h"] > 1.0
+    sin4 = np.abs(np.sin(np.radians(4.0 * ang["psi"][tilted])))
+    return float(np.mean((sin4 >= 0.1) & (sin4 <= 0.9)))
+
+
+def test_the_leaf_sharpness_is_held_where_few_samples_lie_between_the_leafs_zeros_and_peaks():
+    """On the specular-plus plan most leaf-informing poses sit at |sin 4 psi| = 1, where |sin 4 psi|^c
+    is 1 for every c: c is held at its start (a and b are fitted) and the provenance says why. The
+    reduced full plan spreads over the leaf and fits c; --free correction_c overrides the hold."""
+    plus = _plus_capture("smith")
+    assert _tilted_leaf_share(plus) < fitter.LEAF_SHAPE_MIN_SHARE
+    p = fitter.prepare_fit([plus], "kes-microfacet")
+    assert set(p.held) == {"correction_c"} and {"correction_a", "correction_b"} <= set(p.free)
+    assert p.held["correction_c"].startswith(f"{_tilted_leaf_share(plus):.0%} of the tilted samples have "
+                                             f"|sin 4 psi| between 0.1 and 0.9")
+    assert "correction_c" in fitter.prepare_fit([plus], "kes-microfacet", free=("correction_c",)).free
+    truth = _leaf_truth(COLOURED)
+    full = [model_capture(truth, SPECULAR_POSES), model_capture(truth, FULL_REDUCED_POSES)]
+    assert _tilted_leaf_share(full[1]) > fitter.LEAF_SHAPE_MIN_SHARE
+    p = fitter.prepare_fit(full, "kes")
+    assert "correction_c" in p.free and "correction_c" not in p.held
+
+
+def test_a_held_leaf_sharpness_stays_at_its_start_in_the_fitted_model():
+    """The specular-plus capture fitted (the diffuse and specular fixed, so it takes seconds): c is the
+    schema's default in the model file, a and b moved, and c is not among the fitted parameters."""
+    fix = {"diffuse": PLUS_FIX["diffuse"], "specular": PLUS_FIX["specular"]}
+    model, prov = fit_model([_plus_capture("smith")], "kes-microfacet", optimizer="LN_BOBYQA", starts=1,
+                            fix=fix, progress=False)
+    start = {q.name: q.default for q in model.schema}
+    assert model.params["correction_c"] == start["correction_c"] and "correction_c" in prov["fit"]["held"]
+    assert not any(f.startswith("correction_c") for f in prov["fit"]["free"])
+    assert model.params["correction_a"] != start["correction_a"]
+    assert model.params["correction_b"] != start["correction_b"]
+
+
 @pytest.mark.parametrize("draw", [10, 14])
 def test_the_four_leaf_spread_at_1_percent_noise_is_the_specular_planes(draw):
     """The same fit with the specular plane noise-free and 1 % noise on the full capture alone: a, b, c

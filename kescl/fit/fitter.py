@@ -56,6 +56,12 @@ SEED_DIFFUSE_TOL = 1e-4
 # coordinates over thousands of samples leave its optimism far below the gaps between the values
 # (plain's 5,508-sample fit: 0.0189 against 0.0230), and CV_FOLDS refits of a 33k-sample capture
 # would cost more than the fit.
+# On satin's specular-plus capture the folds keep smith (0.132 against v-cavity's 0.178) where the
+# full capture's fit is v-cavity. That is what those poses say, not a bias a weighting undoes: 66
+# of the 84 off the plane have theta_i or theta_o at 80 degrees, where smith fits the fabric
+# better, and weighting each fold sample by the share of the reduced full plan's poses nearest to
+# it (or of uniform direction pairs) still keeps smith (0.055 against 0.073): the plan has 5 poses
+# with the larger angle at 40-60 degrees, where v-cavity fits better, and those 5 favour smith too.
 CV_MAX_SAMPLES = 2000
 CV_FOLDS = 5
 # Where the samples' theta_d does not spread, the Fresnel index is held at its start (it only

@@ -4,7 +4,7 @@ capture of the same fabric.
 
     python examples/headline.py WORKDIR                      # every virtual fabric (~1 min each, 2 cores)
     python examples/headline.py WORKDIR --fabrics satin,dyed
-    python examples/headline.py WORKDIR --loss logrel        # every fit with that loss (default: log)
+    python examples/headline.py WORKDIR --loss logrel        # every fit with that loss (default: kescl fit's, log)
 
 It runs the kescl commands it prints (so the table is what a user gets), and
 writes WORKDIR/headline.md (the table BENCHMARKS.md quotes) and
@@ -68,7 +68,7 @@ def write_heldout_plan(path: Path) -> None:
                     f"{HELDOUT_STRIDE}th\n" + "".join("%g %g %g %g\n" % tuple(p) for p in poses.tolist()))
 
 
-def fabric_rows(kescl: str, fabric: str, work: Path, loss: str = "log") -> list[dict]:
+def fabric_rows(kescl: str, fabric: str, work: Path, loss: str) -> list[dict]:
     work.mkdir(parents=True, exist_ok=True)
     sim = ["--port", "sim", "--sim-fabric", fabric]
     if not (work / "heldout.plan").exists():
@@ -129,11 +129,13 @@ def table(rows: list[dict]) -> list[str]:
 
 def main() -> None:
     from kescl.capture.fabric import FABRICS
+    from kescl.fit.losses import DEFAULT_LOSS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("workdir", type=Path)
     ap.add_argument("--fabrics", default=",".join(FABRICS), help="Comma-separated virtual fabrics (default: all).")
-    ap.add_argument("--loss", default="log", help="The fitting loss of every fit (formats/losses.md; default log).")
+    ap.add_argument("--loss", default=DEFAULT_LOSS,
+                    help=f"The fitting loss of every fit (formats/losses.md; default {DEFAULT_LOSS}, kescl fit's).")
     args = ap.parse_args()
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import shutil
 import subprocess
@@ -41,6 +42,16 @@ def captures(tmp_path_factory):
     full = tmp / "full.capture"
     write_capture(full, fabric_capture(FULL_REDUCED_POSES, noise=0.01, seed=7))
     return spec, full
+
+
+def test_the_cli_offers_the_fitting_stack_s_losses_and_its_default():
+    """The CLI spells the loss names out (its --help loads no fitting stack); they must be the library's."""
+    from kescl.cli.fit import DEFAULT_LOSS as CLI_DEFAULT, LOSS_CHOICES
+    from kescl.fit.fitter import fit_model
+    from kescl.fit.losses import DEFAULT_LOSS, LOSSES
+
+    assert LOSS_CHOICES == tuple(LOSSES) and CLI_DEFAULT == DEFAULT_LOSS
+    assert inspect.signature(fit_model).parameters["loss"].default == DEFAULT_LOSS
 
 
 def test_seed_fit_then_score_from_the_cli(captures, tmp_path):

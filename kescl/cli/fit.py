@@ -10,7 +10,10 @@ import click
 from kescl.cli.base import force_option, main
 from kescl.errors import KesclError
 
+# kescl.fit.losses.LOSSES and DEFAULT_LOSS, spelled out so that `kescl --help` needs no fitting stack
+# (tests/test_fit_cli.py checks they agree)
 LOSS_CHOICES = ("log", "logrel", "l2", "rel", "cauchy", "huber")
+DEFAULT_LOSS = "log"
 
 
 def _parse_fix(items, choice_names=frozenset()) -> dict:
@@ -42,7 +45,7 @@ def fit_options(f):
         click.option("--optimizer", default=None,
                      help="GLOBAL+LOCAL or LOCAL, e.g. GN_CRS2_LM+LN_BOBYQA (default), G_MLSL_LDS+LN_SBPLX, "
                           "GN_DIRECT_L+LD_LBFGS, LN_BOBYQA."),
-        click.option("--loss", type=click.Choice(LOSS_CHOICES), default="log", show_default=True,
+        click.option("--loss", type=click.Choice(LOSS_CHOICES), default=DEFAULT_LOSS, show_default=True,
                      help="log: cosine-weighted log, logrel: the same with its offset at 1e-3 of the mean "
                           "reading (the diffuse floor counts relatively, as in the scores), l2: plain L2, rel: relative L2, cauchy/huber: the log "
                           "residual under a robust loss, for captures with outliers (formats/losses.md)."),

@@ -13,7 +13,7 @@ from kescl import __version__
 from kescl.capture.file import utc_now
 from kescl.errors import KesclError
 from kescl.fit import free as free_mode
-from kescl.fit.losses import get_loss
+from kescl.fit.losses import DEFAULT_LOSS, get_loss
 from kescl.fit.samples import pool
 from kescl.fit.score import score_samples
 from kescl.fit.seed import SpecularSeed, sample_angles
@@ -202,7 +202,7 @@ class FitProblem:
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
-                loss: str = "log", *, names=None, smooth: int = 0, init: Model | None = None,
+                loss: str = DEFAULT_LOSS, *, names=None, smooth: int = 0, init: Model | None = None,
                 fix: dict | None = None, free: tuple[str, ...] = (), free_curves: bool = False,
                 rgb: str = "auto", starts: int | None = None) -> FitProblem:
     """Validate the inputs and settle the start point and the free parameters (see :func:`fit_model`)."""
@@ -572,7 +572,7 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
 
 
 def fit_model(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
-              loss: str = "log", seed: int = 0, progress: bool = True, *, names=None, smooth: int = 0,
+              loss: str = DEFAULT_LOSS, seed: int = 0, progress: bool = True, *, names=None, smooth: int = 0,
               init: Model | None = None, fix: dict | None = None, free: tuple[str, ...] = (),
               free_curves: bool = False, rgb: str = "auto", starts: int | None = None,
               max_time: float | None = None) -> tuple[Model, dict]:

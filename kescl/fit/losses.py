@@ -122,6 +122,11 @@ LOSSES: dict[str, Loss] = {
 }
 
 
+# The default fitting loss (formats/losses.md: why `logrel` is offered beside it, and the
+# headline measured with each).
+DEFAULT_LOSS = "log"
+
+
 def get_loss(name: str) -> Loss:
     try:
         return LOSSES[name]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import shutil
 import subprocess
@@ -41,6 +42,16 @@ def captures(tmp_path_factory):
     full = tmp / "full.capture"
     write_capture(full, fabric_capture(FULL_REDUCED_POSES, noise=0.01, seed=7))
     return spec, full
+
+
+def test_the_cli_offers_the_fitting_stack_s_losses_and_its_default():
+    """The CLI spells the loss names out (its --help loads no fitting stack); they must be the library's."""
+    from kescl.cli.fit import DEFAULT_LOSS as CLI_DEFAULT, LOSS_CHOICES
+    from kescl.fit.fitter import fit_model
+    from kescl.fit.losses import DEFAULT_LOSS, LOSSES
+
+    assert LOSS_CHOICES == tuple(LOSSES) and CLI_DEFAULT == DEFAULT_LOSS
+    assert inspect.signature(fit_model).parameters["loss"].default == DEFAULT_LOSS
 
 
 def test_seed_fit_then_score_from_the_cli(captures, tmp_path):
@@ -199,5 +210,7 @@ def test_specular_plus_capture_fits_curves_from_the_plane_and_the_rest_from_all(
     fit = json.loads(out.read_text())["provenance"]["fit"]
     assert fit["samples"] == 200 and fit["captures"][0]["plan"] == "specular-plus"
     assert fit["seed_curves"]["specular_plane_samples"] == {"0": 29, "45": 29, "90": 29, "135": 29}
-    assert fit["held"] == {}                                   # eta and the correction come from all 200
-    assert "eta" in fit["free"] and "correction_a" in fit["free"]
+    # eta and the correction come from all 200, but for the leaf's sharpness: few of the poses lie
+    # between the leaf's zeros and peaks (formats/losses.md)
+    assert set(fit["held"]) == {"correction_c"}
+    assert "eta" in fit["free"] and "correction_a" in fit["free"] and "correction_b" in fit["free"]

@@ -13,7 +13,7 @@ from kescl import __version__
 from kescl.capture.file import utc_now
 from kescl.errors import KesclError
 from kescl.fit import free as free_mode
-from kescl.fit.losses import get_loss
+from kescl.fit.losses import DEFAULT_LOSS, get_loss
 from kescl.fit.samples import pool
 from kescl.fit.score import score_samples
 from kescl.fit.seed import SpecularSeed, sample_angles
@@ -23,6 +23,16 @@ MODES = ("auto", "seed", "free")
 RGB_MODES = ("auto", "per-channel", "achromatic")
 FRESNEL_MIN_THETA_D_SPAN_DEG = 5.0   # below this the Fresnel index only rescales (degenerate with specular)
 LEAF_MIN_SIN4 = 0.1                  # samples must reach |sin 4 psi| >= this to inform the four-leaf correction
+# The leaf's sharpness c (|sin 4 psi|^c, Model.leaf_shape_param) is shaped only by samples between
+# the leaf's zeros and its peaks: at |sin 4 psi| = 1 the factor is 1 for every c, near 0 it is 0.
+# Where fewer than LEAF_SHAPE_MIN_SHARE of the tilted samples lie in LEAF_SHAPE_BAND, c is held at
+# its start. The specular-plus plan has 11 of its 188 tilted samples there (its D-optimal design,
+# made at c = 50, put the leaf's poses on its peaks: 49 at |sin 4 psi| >= 0.99), and fitted free c
+# went to its bound 64 on the satin, a spike that switched the correction on at those poses alone
+# (loss 0.0575; held at 2, 0.0582) and left the held-out RMS decades at the 116-sample fit's
+# (0.270; held at 2, 0.252). The reduced full plan has 60 % of its tilted samples in the band.
+LEAF_SHAPE_BAND = (0.1, 0.9)
+LEAF_SHAPE_MIN_SHARE = 0.25
 # Seed mode takes the diffuse out of the curves by alternation: fit with the curves built at a
 # diffuse d, rebuild them at the next d, refit (local, from the last result) until the fitted
 # channel-mean diffuse g(d) and d agree within SEED_DIFFUSE_TOL. The first d is the largest the
@@ -46,6 +56,12 @@ SEED_DIFFUSE_TOL = 1e-4
 # coordinates over thousands of samples leave its optimism far below the gaps between the values
 # (plain's 5,508-sample fit: 0.0189 against 0.0230), and CV_FOLDS refits of a 33k-sample capture
 # would cost more than the fit.
+# On satin's specular-plus capture the folds keep smith (0.132 against v-cavity's 0.178) where the
+# full capture's fit is v-cavity. That is what those poses say, not a bias a weighting undoes: 66
+# of the 84 off the plane have theta_i or theta_o at 80 degrees, where smith fits the fabric
+# better, and weighting each fold sample by the share of the reduced full plan's poses nearest to
+# it (or of uniform direction pairs) still keeps smith (0.055 against 0.073): the plan has 5 poses
+# with the larger angle at 40-60 degrees, where v-cavity fits better, and those 5 favour smith too.
 CV_MAX_SAMPLES = 2000
 CV_FOLDS = 5
 # Where the samples' theta_d does not spread, the Fresnel index is held at its start (it only
@@ -100,6 +116,14 @@ def _held_by_data(cls, samples, free: list[str]) -> dict:
                 if c in free:
                     held[c] = ("every sample lies on the four measured orientations, where the "
                                "four-leaf correction vanishes")
+        elif cls.leaf_shape_param in free:
+            lo, hi = LEAF_SHAPE_BAND
+            share = float(np.mean((sin4 >= lo) & (sin4 <= hi)))
+            if share < LEAF_SHAPE_MIN_SHARE:
+                held[cls.leaf_shape_param] = (
+                    f"{share:.0%} of the tilted samples have |sin 4 psi| between {lo:g} and {hi:g}, "
+                    f"fewer than {LEAF_SHAPE_MIN_SHARE:.0%}: at the leaf's peaks its sharpness changes "
+                    f"nothing, so the samples there cannot shape it")
     return held
 
 
@@ -178,7 +202,7 @@ class FitProblem:
 
 
 def prepare_fit(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
-                loss: str = "log", *, names=None, smooth: int = 0, init: Model | None = None,
+                loss: str = DEFAULT_LOSS, *, names=None, smooth: int = 0, init: Model | None = None,
                 fix: dict | None = None, free: tuple[str, ...] = (), free_curves: bool = False,
                 rgb: str = "auto", starts: int | None = None) -> FitProblem:
     """Validate the inputs and settle the start point and the free parameters (see :func:`fit_model`)."""
@@ -572,7 +596,7 @@ def run_fit(problem: FitProblem, seed: int = 0, progress: bool = True, max_time:
 
 
 def fit_model(captures, model_name: str, mode: str = "auto", optimizer: str | None = None,
-              loss: str = "log", seed: int = 0, progress: bool = True, *, names=None, smooth: int = 0,
+              loss: str = DEFAULT_LOSS, seed: int = 0, progress: bool = True, *, names=None, smooth: int = 0,
               init: Model | None = None, fix: dict | None = None, free: tuple[str, ...] = (),
               free_curves: bool = False, rgb: str = "auto", starts: int | None = None,
               max_time: float | None = None) -> tuple[Model, dict]:
